@@ -1,0 +1,207 @@
+"""Boundary conditions on named sides, compiled to per-component constraints.
+
+On each side every displacement direction is governed by exactly one of
+
+* a prescribed velocity component ``v_c = f(t)``, or
+* a prescribed traction component ``(sigma . n)_c = f(t)``.
+
+A component that the case does not mention is traction-free, so a side that
+is not mentioned at all is a free surface.  A symmetry plane is zero normal
+velocity with zero tangential traction.
+
+Constraints are imposed on the real boundary particles after each full step
+(strong imposition).  For the axis-aligned sides of the lattice,
+``(sigma . n)_c = s sigma_{c a}`` where the outward normal is ``s e_a``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .operators import Operator, build_operator
+from .scene import NORMALS, Scene
+
+TimeFunction = Callable[[float], float]
+
+AXES = {"x": 0, "y": 1}
+
+
+def stress_index(c: int, a: int, dim: int) -> int:
+    """Position of sigma_{ca} in the stress vector (xx, yy, xy) or (xx,)."""
+    if dim == 1:
+        return 0
+    return c if c == a else 2
+
+
+@dataclass(frozen=True)
+class VelocityConstraint:
+    side: str
+    indices: np.ndarray
+    component: int
+    value: TimeFunction
+
+
+@dataclass(frozen=True)
+class TractionConstraint:
+    side: str
+    indices: np.ndarray
+    component: int
+    stress_index: int
+    sign: float  # sigma[stress_index] = sign * traction
+    value: TimeFunction
+
+
+@dataclass(frozen=True)
+class Closure:
+    """Step-2 gradient of one component at the boundary particles, with boundary data.
+
+    ``operator`` maps ``[values at the virtual particles; prescribed values at
+    the particles `known`]`` to gradients at the real particles ``rows``.
+    """
+
+    component: int  # index into U = (velocity..., stress...)
+    rows: np.ndarray
+    known: np.ndarray
+    operator: Operator
+    #: for each known particle, the constraint giving its value
+    sources: tuple
+
+
+@dataclass
+class BoundaryConditions:
+    velocity: list[VelocityConstraint]
+    traction: list[TractionConstraint]
+    #: side -> (indices, side weights, outward normal), for the external power
+    sides: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+    closures: list[Closure]
+
+    def impose(self, t: float, velocity: np.ndarray, stress: np.ndarray) -> None:
+        """Overwrite boundary values with their prescribed values at time t."""
+        for tc in self.traction:
+            stress[tc.indices, tc.stress_index] = tc.sign * tc.value(t)
+        for vc in self.velocity:
+            velocity[vc.indices, vc.component] = vc.value(t)
+
+    def closed_gradient(self, t: float, u_virtual: np.ndarray, grad: np.ndarray) -> None:
+        """Replace, in place, the step-2 gradients ``grad`` (n_real, ncomp, dim) of
+        prescribed components at the boundary particles by the fit that also
+        uses the prescribed values at time ``t`` (see :func:`build_closures`)."""
+        for cl in self.closures:
+            known = np.empty(cl.known.size)
+            for sl, value in cl.sources:
+                known[sl] = value(t)
+            data = np.concatenate([u_virtual[:, cl.component], known])[:, None]
+            grad[cl.rows, cl.component, :] = cl.operator.gradient(data)[:, 0, :]
+
+    def external_power(self, velocity: np.ndarray, stress: np.ndarray) -> float:
+        """P = sum over sides of  integral (sigma . n) . v  ds  (trapezoidal along each side).
+
+        In W (1D, per unit cross-section: W/m^2 x m^2 = W per bar area) or
+        W/m (plane stress, per unit thickness).
+        """
+        dim = velocity.shape[1]
+        power = 0.0
+        for idx, w, n in self.sides.values():
+            traction = np.zeros((idx.size, dim))
+            for c in range(dim):
+                for a in range(dim):
+                    if n[a] != 0.0:
+                        traction[:, c] += stress[idx, stress_index(c, a, dim)] * n[a]
+            power += float(np.sum(w * np.sum(traction * velocity[idx], axis=1)))
+        return power
+
+
+def compile_boundary(
+    scene: Scene,
+    specs: dict[str, dict[str, dict[str, TimeFunction]]],
+) -> BoundaryConditions:
+    """Compile ``{side: {"velocity": {"x": f}, "traction": {"y": g}}}``.
+
+    Components missing from a side, and sides missing from ``specs``, are
+    traction-free.  Raises ``ValueError`` for an unknown side or a component
+    that is prescribed twice on one side.
+    """
+    dim = scene.dim
+    axes = list(AXES)[:dim]
+    velocity, traction, sides = [], [], {}
+    for side, idx in scene.sides.items():
+        normal = np.array(NORMALS[side][:dim])
+        sides[side] = (idx, scene.side_weights[side], normal)
+        a = int(np.flatnonzero(normal)[0])
+        s = float(normal[a])
+        spec = specs.get(side, {})
+        vspec, tspec = spec.get("velocity", {}), spec.get("traction", {})
+        for name in set(vspec) | set(tspec):
+            if name not in axes:
+                raise ValueError(f"side {side!r}: unknown component {name!r} (use {axes})")
+        for name in axes:
+            c = AXES[name]
+            if name in vspec and name in tspec:
+                raise ValueError(
+                    f"side {side!r}: component {name!r} has both a velocity and a traction"
+                )
+            if name in vspec:
+                velocity.append(VelocityConstraint(side, idx, c, vspec[name]))
+            else:
+                f = tspec.get(name, _zero)
+                traction.append(TractionConstraint(side, idx, c, stress_index(c, a, dim), s, f))
+    unknown = set(specs) - set(scene.sides)
+    if unknown:
+        raise ValueError(f"unknown side {sorted(unknown)[0]!r}; sides are {list(scene.sides)}")
+    # Impose traction-free conditions before prescribed ones, so that a
+    # corner shared by a free side and a loaded side carries the load.
+    traction.sort(key=lambda tc: tc.value is not _zero)
+    closures = build_closures(scene, velocity, traction)
+    return BoundaryConditions(velocity, traction, sides, closures)
+
+
+def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
+    """Boundary closure of the step-2 gradients (docs/numerics.md, "Boundary closure").
+
+    At a boundary particle, step 2 fits the virtual-particle data at
+    t^{n+1/2} only on one side.  For every component of U that some side
+    prescribes, the gradient at all boundary particles is instead the
+    corrected (linear-consistent) fit over the virtual particles *and* the
+    boundary particles where that component is known, carrying their
+    prescribed values at t^{n+1/2}.  The fitting weight of a boundary datum
+    is that of a virtual particle.  This closes the one-sided stencil with
+    exact data; it is what makes the scheme stable for free, fixed and mixed
+    boundaries (measured in benchmarks/stability.py).
+    """
+    dim = scene.dim
+    rows = np.unique(np.concatenate(list(scene.sides.values())))
+    per_component: dict[int, dict[int, tuple]] = {}
+    for vc in velocity:
+        for i in vc.indices:
+            per_component.setdefault(vc.component, {})[int(i)] = (vc.value, 1.0)
+    for tc in traction:  # later constraints win, as in impose()
+        for i in tc.indices:
+            per_component.setdefault(dim + tc.stress_index, {})[int(i)] = (tc.value, tc.sign)
+    closures = []
+    for comp, known_map in sorted(per_component.items()):
+        known = np.array(sorted(known_map), dtype=np.int64)
+        sources = np.vstack([scene.virtual.x, scene.real.x[known]])
+        volumes = np.concatenate(
+            [scene.virtual.volume, np.full(known.size, scene.virtual.volume[0])]
+        )
+        op = build_operator(scene.real.x[rows], sources, volumes, scene.h)
+        groups: dict[tuple, list[int]] = {}
+        for pos, i in enumerate(known):
+            groups.setdefault(known_map[int(i)], []).append(pos)
+        srcs = tuple(
+            (np.array(pos), _scaled(f, sign)) for (f, sign), pos in groups.items()
+        )
+        closures.append(Closure(comp, rows, known, op, srcs))
+    return closures
+
+
+def _scaled(f: TimeFunction, sign: float) -> TimeFunction:
+    if sign == 1.0:
+        return f
+    return lambda t: sign * f(t)
+
+
+def _zero(t: float) -> float:
+    return 0.0

@@ -1,0 +1,154 @@
+"""Corrected (linear-consistent) SPH operators between two particle sets.
+
+The Taylor-SPH scheme needs four operators, all built once in the reference
+configuration (Lagrangian kernel) and reused at every step:
+
+* ``N_rv`` / ``G_rv``: interpolation and gradient at the *virtual* particles
+  from *real*-particle data (step 1, seed eqs. 10 and 12);
+* ``N_vr`` / ``G_vr``: the same at the *real* particles from *virtual*-particle
+  data (step 2, seed eqs. 11 and 13).
+
+Each is the kernel-weighted least-squares fit of a linear polynomial
+(a moving-least-squares form of the corrected kernel; Bonet & Lok 1999,
+Liu & Liu 2003 sec. 4.3): with ``P_J = [1, (x_J - x)/h]`` and
+``M = sum_J V_J W_J P_J P_J^T``, the interpolation weight of neighbour J is
+``e_0^T M^-1 V_J W_J P_J`` and the gradient weights are the remaining rows
+divided by ``h``.  By construction
+
+    sum_J N_J = 1,   sum_J N_J x_J = x,   sum_J dN_J = 0,   sum_J dN_J (x) x_J = I
+
+hold to round-off, including at boundary particles with truncated supports.
+
+Operators are stored in compressed sparse row form (:class:`Operator`) and
+applied by the Numba kernels at the bottom of this module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .kernel import SUPPORT, cubic_spline
+
+
+@dataclass(frozen=True)
+class Operator:
+    """Corrected interpolation and gradient from ``n_source`` to ``n_target`` points.
+
+    ``indptr``/``indices`` are CSR row pointers and column indices;
+    ``interp[k]`` is the interpolation weight and ``grad[k, :]`` the gradient
+    weights of the k-th stored neighbour.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    interp: np.ndarray
+    grad: np.ndarray
+    n_source: int
+
+    @property
+    def n_target(self) -> int:
+        return self.indptr.size - 1
+
+    @property
+    def dim(self) -> int:
+        return self.grad.shape[1]
+
+    def interpolate(self, f: np.ndarray) -> np.ndarray:
+        """Interpolated values at the targets; ``f`` has shape (n_source, ncomp)."""
+        return csr_interpolate(self.indptr, self.indices, self.interp, f)
+
+    def gradient(self, f: np.ndarray) -> np.ndarray:
+        """Gradients at the targets, shape (n_target, ncomp, dim)."""
+        return csr_gradient(self.indptr, self.indices, self.grad, f)
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """Dense (interp, grad) matrices; for tests and small stability studies."""
+        rows = np.repeat(np.arange(self.n_target), np.diff(self.indptr))
+        n = np.zeros((self.n_target, self.n_source))
+        g = np.zeros((self.dim, self.n_target, self.n_source))
+        n[rows, self.indices] = self.interp
+        for d in range(self.dim):
+            g[d, rows, self.indices] = self.grad[:, d]
+        return n, g
+
+
+def build_operator(
+    targets: np.ndarray,
+    sources: np.ndarray,
+    volumes: np.ndarray,
+    h: float,
+) -> Operator:
+    """Build the corrected operator from ``sources`` (with ``volumes``) to ``targets``.
+
+    Raises ``ValueError`` naming the first target whose moment matrix is
+    singular (too few non-collinear neighbours inside the support ``2h``).
+    """
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    sources = np.atleast_2d(np.asarray(sources, dtype=float))
+    dim = targets.shape[1]
+    tree = cKDTree(sources)
+    # A hair over 2h so that neighbours exactly at the support edge (W = 0)
+    # are dropped by the kernel, not by round-off in the tree search.
+    neighbours = tree.query_ball_point(targets, r=SUPPORT * h * (1.0 - 1e-12))
+    counts = np.fromiter((len(nb) for nb in neighbours), dtype=np.int64, count=len(targets))
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    indices = np.fromiter(
+        (j for nb in neighbours for j in sorted(nb)), dtype=np.int64, count=indptr[-1]
+    )
+    rows = np.repeat(np.arange(len(targets)), counts)
+    rel = (sources[indices] - targets[rows]) / h  # (nnz, dim)
+    w = volumes[indices] * cubic_spline(np.linalg.norm(rel, axis=1), h, dim)
+    basis = np.concatenate([np.ones((rel.shape[0], 1)), rel], axis=1)  # P_J
+    moments = np.zeros((len(targets), dim + 1, dim + 1))
+    np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
+    cond = np.linalg.cond(moments)
+    bad = np.flatnonzero(~np.isfinite(cond) | (cond > 1e10))
+    if bad.size:
+        i = bad[0]
+        raise ValueError(
+            f"corrected kernel is singular at target {i} (x = {targets[i].tolist()}): "
+            f"{counts[i]} neighbours within 2h = {SUPPORT * h:g}; increase h_factor"
+        )
+    coeff = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, :, 0]
+    return Operator(
+        indptr=indptr,
+        indices=indices,
+        interp=np.ascontiguousarray(coeff[:, 0]),
+        grad=np.ascontiguousarray(coeff[:, 1:] / h),
+        n_source=len(sources),
+    )
+
+
+@numba.njit(cache=True)
+def csr_interpolate(indptr, indices, weights, f):
+    """f_i = sum_J N_iJ f_J over the CSR neighbours of i (f: n_source x ncomp)."""
+    n = indptr.size - 1
+    ncomp = f.shape[1]
+    out = np.zeros((n, ncomp))
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            w = weights[k]
+            for c in range(ncomp):
+                out[i, c] += w * f[j, c]
+    return out
+
+
+@numba.njit(cache=True)
+def csr_gradient(indptr, indices, grad, f):
+    """(grad f)_i = sum_J f_J (x) dN_iJ; returns (n_target, ncomp, dim)."""
+    n = indptr.size - 1
+    ncomp = f.shape[1]
+    dim = grad.shape[1]
+    out = np.zeros((n, ncomp, dim))
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            for c in range(ncomp):
+                fc = f[j, c]
+                for d in range(dim):
+                    out[i, c, d] += fc * grad[k, d]
+    return out

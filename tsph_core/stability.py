@@ -1,0 +1,40 @@
+"""Linear stability analysis of a simulation's one-step map.
+
+For a linear (elastic) scene the Taylor step is an affine map
+``U^{n+1} = A U^n + b(t)``.  :func:`step_matrix` builds ``A`` column by
+column with the same code path the run uses, so its spectral radius is a
+direct measurement of the scheme as implemented (docs/numerics.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def step_matrix(sim) -> np.ndarray:
+    """Dense one-step matrix over U = (velocity, stress) on the real particles.
+
+    Unknowns are ordered particle-major: ``U.reshape(n, dim + nstress)``.
+    The response to zero data is subtracted, so inhomogeneous boundary
+    values do not enter.  Cost: ``n (dim + nstress) + 1`` steps.
+    """
+    r = sim.real
+    n, dim = r.velocity.shape
+    nc = dim + r.stress.shape[1]
+
+    def apply(u):
+        v, s = u[:, :dim].copy(), u[:, dim:].copy()
+        sim.integrator.step(sim.time, sim.dt, v, s, r.state.copy())
+        return np.concatenate([v, s], axis=1).ravel()
+
+    base = apply(np.zeros((n, nc)))
+    a = np.empty((n * nc, n * nc))
+    for k in range(n * nc):
+        e = np.zeros(n * nc)
+        e[k] = 1.0
+        a[:, k] = apply(e.reshape(n, nc)) - base
+    return a
+
+
+def spectral_radius(a: np.ndarray) -> float:
+    """max |lambda| over the eigenvalues of ``a``."""
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
