@@ -1,0 +1,17 @@
+"""tsph core: Taylor-SPH for waves, impact and viscoplastic failure in solids."""
+from .case import Case, load_case
+from .model import ConstitutiveModel, ElasticParameters, StateVariable, elastic_matrix
+from .simulation import Simulation
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Case",
+    "ConstitutiveModel",
+    "ElasticParameters",
+    "Simulation",
+    "StateVariable",
+    "elastic_matrix",
+    "load_case",
+    "__version__",
+]
