@@ -1,0 +1,50 @@
+"""Time functions of prescribed boundary values, and exact end time."""
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+from tsph_core import loads
+
+
+def test_time_functions():
+    assert loads.Constant(2.0)(5.0) == 2.0
+    r = loads.Ramp(-1.0, 0.05)
+    assert (r(0.0), r(0.025), r(0.05), r(1.0)) == (0.0, -0.5, -1.0, -1.0)
+    p = loads.Pulse(3.0, 0.2)
+    assert p(0.1) == pytest.approx(3.0) and p(0.05) == pytest.approx(1.5) and p(0.2) == 0.0
+    t = loads.Table((0.0, 1.0, 3.0), (0.0, 2.0, -2.0))
+    assert (t(0.5), t(2.0), t(9.0)) == (1.0, 0.0, -2.0)
+
+
+@pytest.mark.parametrize("end", [0.1, 0.0123, 1e-3])
+def test_end_time_is_reached_exactly(end):
+    case = tsph.Case(geometry={"kind": "bar", "length": 1.0, "n": 11},
+                     material={"model": "linear_elastic", "density": 1, "E": 1, "nu": 0},
+                     time={"end": end, "cfl": 0.5})
+    sim = tsph.Simulation(case)
+    assert sim.dt <= 0.5 * 0.1 / 1.0 + 1e-15
+    sim.run()
+    assert sim.time == pytest.approx(end, rel=1e-14)
+
+
+def test_fixed_dt_is_respected():
+    case = tsph.Case(geometry={"kind": "bar", "length": 1.0, "n": 11},
+                     material={"model": "linear_elastic", "density": 1, "E": 1, "nu": 0},
+                     time={"end": 0.1, "dt": 0.01})
+    sim = tsph.Simulation(case)
+    assert sim.dt == pytest.approx(0.01) and sim.n_steps == 10
+
+
+def test_boundary_traction_is_imposed_and_does_work():
+    """A constant traction on the right end of a free bar: sigma there equals
+    the traction, and the external work equals the kinetic plus strain energy
+    to within the scheme's small dissipation."""
+    case = tsph.Case(geometry={"kind": "bar", "length": 1.0, "n": 201},
+                     material={"model": "linear_elastic", "density": 1, "E": 1, "nu": 0},
+                     time={"end": 0.5},
+                     boundary=[{"side": "right", "traction": {"x": {"kind": "ramp", "value": 1.0, "t0": 0.1}}}])
+    sim = tsph.Simulation(case)
+    sim.run()
+    assert sim.real.stress[-1, 0] == pytest.approx(1.0)
+    e = sim.energy()
+    np.testing.assert_allclose(e["kinetic"] + e["strain"], e["external_work"], rtol=1e-2)

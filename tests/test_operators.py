@@ -1,0 +1,57 @@
+"""The corrected operators reproduce constant and linear fields to round-off."""
+import numpy as np
+import pytest
+
+from tsph_core import energy, scene
+from tsph_core.operators import build_operator
+
+
+@pytest.fixture(params=["bar", "rectangle"])
+def sc(request):
+    if request.param == "bar":
+        return scene.bar(1.0, 21, 1.0)
+    return scene.rectangle(0.5, 1.0, 11, 21, 1.0)
+
+
+@pytest.mark.parametrize("which", ["rv", "vr"])
+def test_linear_consistency(sc, which):
+    op = getattr(sc, which)
+    src = sc.real if which == "rv" else sc.virtual
+    tgt = sc.virtual if which == "rv" else sc.real
+    # f = a + b.x with arbitrary coefficients, one component per column
+    rng = np.random.default_rng(0)
+    coef = rng.normal(size=(sc.dim + 1, 3))
+    f = coef[0] + src.x @ coef[1:]
+    exact = coef[0] + tgt.x @ coef[1:]
+    np.testing.assert_allclose(op.interpolate(f), exact, rtol=0, atol=1e-12)
+    grad = op.gradient(f)  # (n, comp, dim)
+    np.testing.assert_allclose(grad, np.broadcast_to(coef[1:].T, grad.shape), atol=1e-10)
+
+
+def test_volumes_integrate_the_body(sc):
+    area = 1.0 if sc.dim == 1 else 0.5
+    assert sc.real.volume.sum() == pytest.approx(area)
+    assert sc.virtual.volume.sum() == pytest.approx(area)
+
+
+def test_seed_particle_counts():
+    sc = scene.rectangle(0.5, 1.0, 21, 41, 1.0)
+    assert (sc.real.n, sc.virtual.n) == (861, 800)
+    assert {k: v.size for k, v in sc.sides.items()} == {"left": 41, "right": 41, "bottom": 21, "top": 21}
+
+
+def test_checkerboard_is_invisible_at_interior_virtual_particles():
+    """The zero-energy mode of docs/numerics.md: step 1 cannot see (-1)^(i+j)."""
+    nx = ny = 9
+    sc = scene.rectangle(1.0, 1.0, nx, ny, 1.0)
+    cb = energy.checkerboard(nx, ny)[:, None]
+    interior = np.all((sc.virtual.x > 2 * sc.h) & (sc.virtual.x < 1 - 2 * sc.h), axis=1)
+    assert interior.sum() > 0
+    assert np.abs(sc.rv.interpolate(cb)[interior]).max() < 1e-13
+    assert np.abs(sc.rv.gradient(cb)[interior]).max() < 1e-11
+
+
+def test_singular_support_is_reported():
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # collinear sources
+    with pytest.raises(ValueError, match="singular at target 0"):
+        build_operator(np.array([[1.0, 0.0]]), x, np.ones(3), 1.0)

@@ -1,0 +1,86 @@
+"""Acceptance 1 and 2 of [core]: linear stability for every boundary type.
+
+docs/numerics.md explains the formulation; benchmarks/stability.py prints the
+same measurements as a table.
+"""
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+from tsph_core import energy
+from tsph_core.stability import spectral_radius, step_matrix
+
+from setups import BOUNDARY_SETS, boundary_set, elastic_case
+
+DEFAULT_CFL = tsph.Case.model_fields["time"].annotation.model_fields["cfl"].default
+LARGEST_CFL = 0.9  # the largest Courant number docs/numerics.md documents
+
+
+def total(sim):
+    e = sim.energy()
+    return e["kinetic"] + e["strain"]
+
+
+@pytest.mark.parametrize("cfl", [DEFAULT_CFL, LARGEST_CFL])
+@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+@pytest.mark.parametrize("dim", [1, 2])
+def test_spectral_radius_at_most_one(dim, bset, cfl):
+    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl))
+    assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10
+
+
+def _random_start(sim, rng):
+    r = sim.real
+    r.velocity[:] = rng.normal(size=r.velocity.shape)
+    r.stress[:] = rng.normal(size=r.stress.shape)
+    sim.boundary.impose(0.0, r.velocity, r.stress)
+
+
+@pytest.mark.parametrize("cfl", [DEFAULT_CFL, LARGEST_CFL])
+@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+@pytest.mark.parametrize("dim", [1, 2])
+def test_energy_does_not_grow_in_20000_steps(dim, bset, cfl, rng):
+    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl))
+    _random_start(sim, rng)
+    e0 = total(sim)
+    sim.step(20000)
+    assert sim.external_work == 0.0
+    assert total(sim) <= e0 * (1 + 1e-10)
+
+
+def test_checkerboard_does_not_grow(rng):
+    """A seeded checkerboard on all fields decays (it is damped by the filter)."""
+    n = 13
+    sim = tsph.Simulation(elastic_case(2, boundary_set("free", 2), n=n))
+    cb = energy.checkerboard(n, n)
+    r = sim.real
+    r.velocity[:] = 1e-3 * cb[:, None]
+    r.stress[:] = 1e-3 * cb[:, None]
+    sim.boundary.impose(0.0, r.velocity, r.stress)
+
+    def amplitude():
+        u = np.concatenate([r.velocity, r.stress], axis=1)
+        return np.abs(cb @ u).max() / cb.size
+
+    a0 = amplitude()
+    sim.step(200)
+    a1 = amplitude()
+    sim.step(2000)
+    a2 = amplitude()
+    assert a1 < 0.1 * a0
+    assert a2 <= a1
+
+
+def test_checkerboard_is_a_neutral_mode_without_the_filter():
+    """Control for the test above: with the filter off the mode is not damped
+    in the interior, so the damping measured there is the filter's doing."""
+    n = 13
+    sim = tsph.Simulation(elastic_case(2, boundary_set("fixed", 2), n=n, filter_strength=0.0))
+    cb = energy.checkerboard(n, n)
+    sim.real.velocity[:] = 1e-3 * cb[:, None]
+    sim.boundary.impose(0.0, sim.real.velocity, sim.real.stress)
+    # particles whose whole two-step stencil (2 x 2h) misses the boundary
+    interior = np.all((sim.real.x > 4 * sim.scene.h) & (sim.real.x < 1 - 4 * sim.scene.h), axis=1)
+    assert interior.sum() >= 9
+    sim.step(1)
+    np.testing.assert_allclose(sim.real.velocity[interior, 0], 1e-3 * cb[interior], rtol=1e-12)
