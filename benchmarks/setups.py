@@ -1,0 +1,111 @@
+"""Scene set-ups shared by tests/ and benchmarks/ (one definition, two users).
+
+* the four boundary sets of the [core] stability acceptance tests;
+* a small linear-elastic case on a 21-particle bar or 13 x 13 lattice;
+* the 1D pulse and the 2D plane wave with their exact solutions.
+
+Each wave set-up returns the L2 error of the velocity against the exact
+travelling-wave solution of a sin^2 pulse of duration 0.2 L/c entering
+through a prescribed-velocity boundary, at t = 0.6 L/c (before any
+reflection).
+"""
+import numpy as np
+
+import tsph_core as tsph
+
+#: the four boundary sets of the stability acceptance tests
+BOUNDARY_SETS = {
+    "fixed": {"bar": ["left", "right"], "rect": ["left", "right", "bottom", "top"]},
+    "free": {"bar": [], "rect": []},
+    "base_top": {"bar": ["left"], "rect": ["bottom", "top"]},
+    "symmetry": {"bar": [], "rect": ["bottom"]},
+}
+
+
+def boundary_set(name: str, dim: int) -> list[dict]:
+    """(a) every side fixed, (b) every side free, (c) fixed base, free sides,
+    top held at zero velocity, (d) symmetry left, fixed bottom, free right and top.
+
+    In 1D, (c) is a fixed left end and free right end; (d) a symmetry-like
+    left end (zero velocity, which in 1D is the normal component) and free right.
+    """
+    key = "bar" if dim == 1 else "rect"
+    zero = {"x": 0.0} if dim == 1 else {"x": 0.0, "y": 0.0}
+    out = [{"side": s, "velocity": dict(zero)} for s in BOUNDARY_SETS[name][key]]
+    if name == "symmetry":
+        out.append({"side": "left", "velocity": {"x": 0.0}})
+    return out
+
+
+def elastic_case(dim: int, boundary: list[dict], n: int = 13, n_bar: int = 21,
+                 cfl: float = 0.5, end: float = 1.0, **numerics) -> tsph.Case:
+    """Linear elastic, E = rho = 1, nu = 0.3, on a unit bar of ``n_bar``
+    particles (dim 1) or a unit square of ``n x n`` (dim 2)."""
+    geometry = (
+        {"kind": "bar", "length": 1.0, "n": n_bar}
+        if dim == 1
+        else {"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": n, "ny": n}
+    )
+    return tsph.Case(
+        geometry=geometry,
+        material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
+        time={"end": end, "cfl": cfl},
+        boundary=boundary,
+        numerics=numerics,
+    )
+
+
+E, RHO, NU, L, V0 = 1.0, 1.0, 0.3, 1.0, 1.0
+
+
+def pulse(t, power=2):
+    return np.where((t > 0) & (t < 0.2 * L), V0 * np.sin(np.pi * t / 0.2) ** power, 0.0)
+
+
+def bar_pulse(n: int, cfl: float = 0.5, power: int = 2) -> float:
+    """``power = 2`` is the sin^2 pulse load; another power is given as a
+    finely sampled table (10^4 intervals), to show the effect of the data's
+    smoothness on the observed order."""
+    c = np.sqrt(E / RHO)
+    load = {"kind": "pulse", "value": V0, "duration": 0.2 * L / c}
+    if power != 2:
+        t = np.linspace(0.0, 0.2 * L / c, 10001)
+        load = {"kind": "table", "t": list(t) + [1e3], "values": list(pulse(c * t, power)) + [0.0]}
+    case = tsph.Case(
+        geometry={"kind": "bar", "length": L, "n": n},
+        material={"model": "linear_elastic", "density": RHO, "E": E, "nu": NU},
+        time={"end": 0.6 * L / c, "cfl": cfl},
+        boundary=[
+            {"side": "left", "velocity": {"x": load}},
+            {"side": "right", "velocity": {"x": 0.0}},
+        ],
+    )
+    sim = tsph.Simulation(case)
+    sim.run()
+    exact = pulse(c * sim.time - sim.real.x[:, 0], power)
+    return float(np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 0] - exact) ** 2)))
+
+
+def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5):
+    """Tall strip, symmetry planes left and right, pulse in v_y through the bottom.
+
+    Returns (L2 error of v_y, simulation)."""
+    c = np.sqrt(E / (RHO * (1 - NU**2)))
+    d = L / (ny - 1)
+    case = tsph.Case(
+        geometry={"kind": "rectangle", "width": (nx - 1) * d, "height": L, "nx": nx, "ny": ny},
+        material={"model": "linear_elastic", "density": RHO, "E": E, "nu": NU},
+        time={"end": 0.6 * L / c, "cfl": cfl},
+        boundary=[
+            {"side": "left", "velocity": {"x": 0.0}},
+            {"side": "right", "velocity": {"x": 0.0}},
+            {"side": "bottom", "velocity": {"x": 0.0, "y": {"kind": "pulse", "value": V0, "duration": 0.2 * L / c}}},
+            {"side": "top", "velocity": {"x": 0.0, "y": 0.0}},
+        ],
+    )
+    sim = tsph.Simulation(case)
+    sim.run()
+    exact = pulse(c * sim.time - sim.real.x[:, 1])
+    area = sim.real.volume.sum()
+    err = np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 1] - exact) ** 2) / area * L)
+    return float(err), sim
