@@ -47,6 +47,16 @@ def main():
                 rows.append({"case": name, "cfl": cfl, "n": n, "l2_error": err,
                              "order": None if prev is None else order, "wall_s": wall})
                 prev = err
+    print("\nvelocity step, bar; fronts in spacings from c t")
+    print(f"{'n':>6} {'cfl':>4} {'ct/h':>5} {'plateau err':>11} {'momentum front':>14} {'V/2 point':>9} "
+          f"{'overshoot':>9}")
+    for n, end in ((201, 0.5), (401, 0.5), (801, 0.25)):
+        for cfl in (0.5, 0.9):
+            m = setups.velocity_step(n, end, cfl)
+            m.pop("sim")
+            print(f"{n:>6} {cfl:>4} {end * (n - 1):>5.0f} {m['plateau_error']:>11.2e} {m['momentum_front']:>+14.3f} "
+                  f"{m['half_front']:>+9.2f} {m['overshoot']:>9.3f}", flush=True)
+            rows.append({"case": "velocity_step", "n": n, "cfl": cfl, "end": end, **m})
     out = Path(__file__).parent / "results" / "convergence.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))

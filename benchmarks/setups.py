@@ -109,3 +109,35 @@ def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5):
     area = sim.real.volume.sum()
     err = np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 1] - exact) ** 2) / area * L)
     return float(err), sim
+
+
+def velocity_step(n: int = 401, end: float = 0.5, cfl: float = 0.5) -> dict:
+    """A velocity step V at the left end of a bar of length L (right end free).
+
+    Returns the simulation and the measured front: ``plateau_error`` (largest
+    relative deviation of sigma from -rho c V over the half of the loaded zone
+    next to the end), ``momentum_front`` (x_f = integral(v dx)/V, the sharp step
+    with the same momentum) and ``half_front`` (where v falls through V/2, by
+    linear interpolation), both in spacings from c t, and ``overshoot``
+    ((max v - V)/V)."""
+    c = np.sqrt(E / RHO)
+    case = tsph.Case(
+        geometry={"kind": "bar", "length": L, "n": n},
+        material={"model": "linear_elastic", "density": RHO, "E": E, "nu": 0.0},
+        time={"end": end, "cfl": cfl},
+        boundary=[{"side": "left", "velocity": {"x": V0}}],
+    )
+    sim = tsph.Simulation(case)
+    sim.run()
+    x, v, s = sim.real.x[:, 0], sim.real.velocity[:, 0], sim.real.stress[:, 0]
+    front, d = c * sim.time, sim.scene.spacing
+    plateau = x <= 0.5 * front
+    k = np.flatnonzero(v > 0.5 * V0).max()
+    half = x[k] + (v[k] - 0.5 * V0) / (v[k] - v[k + 1]) * (x[k + 1] - x[k])
+    return {
+        "sim": sim,
+        "plateau_error": float(np.abs(s[plateau] / (-RHO * c * V0) - 1).max()),
+        "momentum_front": float((np.sum(sim.real.volume * v) / V0 - front) / d),
+        "half_front": float((half - front) / d),
+        "overshoot": float((v.max() - V0) / V0),
+    }

@@ -2,8 +2,6 @@
 import numpy as np
 import pytest
 
-import tsph_core as tsph
-
 import setups as waves
 
 
@@ -39,33 +37,17 @@ def test_plane_wave_reproduces_uniaxial_strain_and_converges():
 
 
 def test_bar_velocity_step():
-    E, rho, V, n = 1.0, 1.0, 1.0, 401
-    c = np.sqrt(E / rho)
-    case = tsph.Case(
-        geometry={"kind": "bar", "length": 1.0, "n": n},
-        material={"model": "linear_elastic", "density": rho, "E": E, "nu": 0.0},
-        time={"end": 0.5},
-        boundary=[{"side": "left", "velocity": {"x": V}}],
-    )
-    sim = tsph.Simulation(case)
-    sim.run()
-    x, v, s = sim.real.x[:, 0], sim.real.velocity[:, 0], sim.real.stress[:, 0]
-    front = c * sim.time
-    # the dispersive (Lax-Wendroff-like) wake behind the front is
-    # oscillatory; the plateau is the half of the loaded zone next to the end
-    plateau = x <= 0.5 * front
-    np.testing.assert_allclose(s[plateau], -rho * c * V, rtol=0.01)
-    # Front position: the sharp step carrying the same momentum,
-    # x_f = integral(v dx) / V.  The dispersive front has an Airy-like
-    # profile whose V/2 point trails the characteristic by ~ (c t)^(1/3)
-    # h^(2/3); that lag is reported, and bounded, separately.
-    x_f = np.sum(sim.real.volume * v) / V
-    assert abs(x_f - front) <= 1.5 * sim.scene.spacing
-    k = np.flatnonzero(v > 0.5 * V).max()
-    half = x[k] + (v[k] - 0.5 * V) / (v[k] - v[k + 1]) * (x[k + 1] - x[k])
-    print(f"velocity-step front: momentum front {(x_f - front) / sim.scene.spacing:+.3f}, "
-          f"V/2 point {(half - front) / sim.scene.spacing:+.2f} spacings from c t")
-    assert abs(half - front) <= 2.5 * sim.scene.spacing
-    overshoot = (v.max() - V) / V
-    print(f"velocity-step overshoot: {100 * overshoot:.1f} %")
-    assert 0.0 <= overshoot < 0.3
+    """Plateau sigma = -rho c V within 1 %; front within 1.5 spacings of c t.
+
+    The front is the sharp step carrying the same momentum.  The dispersive
+    front has an Airy-like profile whose V/2 point trails the characteristic
+    by ~ (c t)^(1/3) h^(2/3); that lag is reported and bounded separately.
+    """
+    m = waves.velocity_step(401)
+    print(f"velocity step: plateau error {100 * m['plateau_error']:.2f} %, momentum front "
+          f"{m['momentum_front']:+.3f}, V/2 point {m['half_front']:+.2f} spacings from c t, "
+          f"overshoot {100 * m['overshoot']:.1f} %")
+    assert m["plateau_error"] < 0.01
+    assert abs(m["momentum_front"]) <= 1.5
+    assert abs(m["half_front"]) <= 2.5
+    assert 0.0 <= m["overshoot"] < 0.3
