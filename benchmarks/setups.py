@@ -81,7 +81,7 @@ def bar_pulse(n: int, cfl: float = 0.5, power: int = 2) -> float:
         ],
     )
     sim = tsph.Simulation(case)
-    sim.run()
+    sim.advance()
     exact = pulse(c * sim.time - sim.real.x[:, 0], power)
     return float(np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 0] - exact) ** 2)))
 
@@ -104,7 +104,7 @@ def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5):
         ],
     )
     sim = tsph.Simulation(case)
-    sim.run()
+    sim.advance()
     exact = pulse(c * sim.time - sim.real.x[:, 1])
     area = sim.real.volume.sum()
     err = np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 1] - exact) ** 2) / area * L)
@@ -128,7 +128,7 @@ def velocity_step(n: int = 401, end: float = 0.5, cfl: float = 0.5) -> dict:
         boundary=[{"side": "left", "velocity": {"x": V0}}],
     )
     sim = tsph.Simulation(case)
-    sim.run()
+    sim.advance()
     x, v, s = sim.real.x[:, 0], sim.real.velocity[:, 0], sim.real.stress[:, 0]
     front, d = c * sim.time, sim.scene.spacing
     plateau = x <= 0.5 * front

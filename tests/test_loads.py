@@ -23,7 +23,7 @@ def test_end_time_is_reached_exactly(end):
                      time={"end": end, "cfl": 0.5})
     sim = tsph.Simulation(case)
     assert sim.dt <= 0.5 * 0.1 / 1.0 + 1e-15
-    sim.run()
+    sim.advance()
     assert sim.time == pytest.approx(end, rel=1e-14)
 
 
@@ -44,7 +44,7 @@ def test_boundary_traction_is_imposed_and_does_work():
                      time={"end": 0.5},
                      boundary=[{"side": "right", "traction": {"x": {"kind": "ramp", "value": 1.0, "t0": 0.1}}}])
     sim = tsph.Simulation(case)
-    sim.run()
+    sim.advance()
     assert sim.real.stress[-1, 0] == pytest.approx(1.0)
     e = sim.energy()
     np.testing.assert_allclose(e["kinetic"] + e["strain"], e["external_work"], rtol=1e-2)

@@ -18,7 +18,7 @@ def test_elastic_soil_sample_is_bounded_and_does_no_source_work(monkeypatch):
     sim = tsph.Simulation(case)
     assert sim.integrator.source is None
     vmax = []
-    sim.run(callback=lambda s: vmax.append(np.abs(s.real.velocity).max()))
+    sim.advance(callback=lambda s: vmax.append(np.abs(s.real.velocity).max()))
     assert sim.time == pytest.approx(0.2, abs=1e-12)
     assert len(vmax) == sim.n_steps
     assert max(vmax) <= 2.0

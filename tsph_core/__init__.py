@@ -1,7 +1,8 @@
 """tsph core: Taylor-SPH for waves, impact and viscoplastic failure in solids."""
 from .case import Case, load_case
 from .model import ConstitutiveModel, ElasticParameters, StateVariable, elastic_matrix
-from .simulation import Simulation
+from .recorder import open_result
+from .simulation import NumericalFailure, Simulation
 
 __version__ = "0.1.0"
 
@@ -9,7 +10,9 @@ __all__ = [
     "Case",
     "ConstitutiveModel",
     "ElasticParameters",
+    "NumericalFailure",
     "Simulation",
+    "open_result",
     "StateVariable",
     "elastic_matrix",
     "load_case",

@@ -205,3 +205,8 @@ def _scaled(f: TimeFunction, sign: float) -> TimeFunction:
 
 def _zero(t: float) -> float:
     return 0.0
+
+
+def is_free(tc: TractionConstraint) -> bool:
+    """True for a traction-free component (one the case did not prescribe)."""
+    return tc.value is _zero

@@ -11,7 +11,14 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    model_validator,
+)
 
 from . import loads, registry
 
@@ -135,6 +142,67 @@ class Numerics(_Strict):
     )
 
 
+class InitialStress(_Strict):
+    xx: float = Field(default=0.0, description="initial sigma_xx [Pa], tension positive")
+    yy: float = Field(default=0.0, description="initial sigma_yy [Pa] (2D only)")
+    xy: float = Field(default=0.0, description="initial sigma_xy [Pa] (2D only)")
+
+
+class Initial(_Strict):
+    """Uniform initial state; velocity starts at zero."""
+
+    stress: InitialStress = Field(default_factory=InitialStress,
+                                  description="uniform initial stress [Pa]")
+
+
+class Probe(_Strict):
+    name: str = Field(min_length=1, description="probe name, used as its coordinate label")
+    at: list[float] = Field(min_length=1, max_length=2,
+                            description="reference position [m]: [x] in 1D, [x, y] in 2D")
+
+
+FIELD_GROUPS = ("velocity", "stress", "displacement")
+
+
+class Output(_Strict):
+    """What the run records, and where (netCDF4, groups fields / probes / history)."""
+
+    file: str | None = Field(
+        default=None,
+        description="result file; default: the case file's stem with .nc, in the current directory",
+    )
+    fields: list[str] = Field(
+        default_factory=lambda: list(FIELD_GROUPS),
+        description="particle fields to record: velocity, stress, displacement, and any "
+        "state variable of the model by name",
+    )
+    field_interval: float | None = Field(
+        default=None, gt=0,
+        description="simulated time between field snapshots [s]; default: end / 10. "
+        "The initial and final states are always written",
+    )
+    probes: list[Probe] = Field(default_factory=list, description="point probes")
+    probe_interval: float | None = Field(
+        default=None, gt=0, description="simulated time between probe samples [s]; default: every step"
+    )
+    history: bool = Field(
+        default=True,
+        description="record global series: energies, external work, dt, viscoplastic "
+        "dissipation and the largest value of each state variable",
+    )
+    history_interval: float | None = Field(
+        default=None, gt=0, description="simulated time between history samples [s]; default: every step"
+    )
+
+    @model_validator(mode="after")
+    def _unique_probes(self):
+        names = [p.name for p in self.probes]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"probe names must be unique; repeated: {sorted(dup)}")
+        return self
+
+
 class Material(BaseModel):
     """``model`` plus that model's parameters (validated by the model)."""
 
@@ -148,8 +216,12 @@ class Case(_Strict):
     geometry: Geometry
     material: Material
     time: Time
-    boundary: list[Boundary] = Field(default_factory=list)
+    boundary: list[Boundary] = Field(
+        default_factory=list, description="conditions on named sides; unmentioned sides are free"
+    )
+    initial: Initial = Field(default_factory=Initial)
     numerics: Numerics = Field(default_factory=Numerics)
+    output: Output = Field(default_factory=Output)
 
     _model: Any = PrivateAttr(default=None)
     _parameters: Any = PrivateAttr(default=None)
@@ -160,11 +232,36 @@ class Case(_Strict):
             cls = registry.load(self.material.model)
         except registry.UnknownModelError as exc:
             raise ValueError(f"material.model: {exc}") from None
-        params = {k: v for k, v in (self.material.model_extra or {}).items()}
+        params = dict(self.material.model_extra or {})
+        try:
+            self._parameters = cls.Parameters(**params)
+        except ValidationError as exc:
+            problems = "; ".join(
+                f"material.{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors()
+            )
+            raise ValueError(f"model {cls.name!r}: {problems}") from None
         self._model = cls
-        self._parameters = cls.Parameters(**params)
-        sides = ("left", "right") if self.geometry.kind == "bar" else (
-            "left", "right", "bottom", "top")
+        bar = self.geometry.kind == "bar"
+        sides = ("left", "right") if bar else ("left", "right", "bottom", "top")
+        if bar and (self.initial.stress.yy or self.initial.stress.xy):
+            raise ValueError("initial.stress: a bar has only the component xx")
+        state_names = [sv.name for sv in cls.state]
+        for name in self.output.fields:
+            if name not in FIELD_GROUPS and name not in state_names:
+                raise ValueError(
+                    f"output.fields: unknown field {name!r}; choose from "
+                    f"{list(FIELD_GROUPS) + state_names}"
+                )
+        g = self.geometry
+        extent = [g.length] if bar else [g.width, g.height]
+        for p in self.output.probes:
+            if len(p.at) != len(extent):
+                raise ValueError(f"output.probes: probe {p.name!r} needs {len(extent)} coordinates")
+            if any(not (-1e-9 * e <= a <= e * (1 + 1e-9)) for a, e in zip(p.at, extent)):
+                raise ValueError(
+                    f"output.probes: probe {p.name!r} at {p.at} lies outside the body "
+                    f"[0, {extent[0]}]" + ("" if bar else f" x [0, {extent[1]}]") + " m"
+                )
         for b in self.boundary:
             if b.side not in sides:
                 raise ValueError(f"boundary side {b.side!r} is unknown; sides are {list(sides)}")
@@ -190,8 +287,14 @@ class Case(_Strict):
 
 
 def load_case(path: str | Path) -> Case:
-    """Read and validate a TOML (or ``.json``) case file."""
+    """Read and validate a TOML (or ``.json``) case file.
+
+    ``output.file`` defaults to the file's stem with ``.nc``.
+    """
     path = Path(path)
     text = path.read_text()
     data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    return Case.model_validate(data)
+    case = Case.model_validate(data)
+    if case.output.file is None:
+        case.output.file = path.with_suffix(".nc").name
+    return case

@@ -1,19 +1,28 @@
 """The ``tsph`` command line.
 
+    tsph run CASE [-o OUT] [--quiet]     run a case, write its netCDF result
+    tsph check CASE                      validate a case and summarise it
+    tsph models                          list installed models
+    tsph schema [--markdown]             JSON Schema of the case file (or its docs)
+    tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
+
 Exit status: 0 success, 2 invalid input, 3 numerical failure.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time as _time
 from pathlib import Path
 
-import numpy as np
 from pydantic import ValidationError
 
-from .case import load_case
-from .simulation import Simulation
+EXIT_INPUT, EXIT_NUMERICAL = 2, 3
+
+
+class InputError(Exception):
+    """Invalid input: reported in one paragraph, exit status 2."""
 
 
 def _fail(code: int, message: str) -> int:
@@ -21,65 +30,183 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def _load(path: str):
+def _validation_message(exc: ValidationError) -> str:
+    parts = []
+    for e in exc.errors():
+        loc = ".".join(str(x) for x in e["loc"] if not str(x).startswith("function-"))
+        msg = e["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(parts)
+
+
+def load(path: str, output: str | None = None):
+    """Load a case file; raises :class:`InputError` with a one-paragraph message."""
+    from .case import load_case
+
     p = Path(path)
     try:
-        return load_case(p), None
+        case = load_case(p)
     except FileNotFoundError:
-        return None, f"{p}: no such file"
+        raise InputError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{p}: is a directory, not a case file") from None
     except ValidationError as exc:
-        lines = [
-            f"{'.'.join(str(x) for x in e['loc']) or '(root)'}: {e['msg']}" for e in exc.errors()
-        ]
-        return None, f"{p}: invalid case file: " + "; ".join(lines)
-    except (ValueError, OSError) as exc:  # tomllib.TOMLDecodeError is a ValueError
-        return None, f"{p}: {exc}"
+        raise InputError(f"{p}: invalid case file: {_validation_message(exc)}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text file") from None
+    except ValueError as exc:  # tomllib.TOMLDecodeError and json.JSONDecodeError
+        raise InputError(f"{p}: cannot parse: {exc}") from None
+    if output:
+        case.output.file = output
+    return case
+
+
+def _simulation(case, path):
+    from .simulation import Simulation
+
+    try:
+        return Simulation(case)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from None
 
 
 def cmd_run(args) -> int:
-    case, err = _load(args.case)
-    if err:
-        return _fail(2, err)
-    try:
-        sim = Simulation(case)
-    except ValueError as exc:
-        return _fail(2, f"{args.case}: {exc}")
-    every = max(1, sim.n_steps // 20)
-    print(f"{args.case}: {sim.real.n} real, {sim.scene.virtual.n} virtual particles, "
-          f"dt = {sim.dt:.4g} s, {sim.n_steps} steps, model {sim.model.name}")
-    print(f"{'time [s]':>12} {'kinetic':>12} {'strain':>12} {'ext. work':>12} {'balance':>8}")
+    from tqdm import tqdm
+
+    from .simulation import NumericalFailure
+
+    case = load(args.case, args.output)
+    sim = _simulation(case, args.case)
+    out = case.output.file
+    if not args.quiet:
+        print(f"{args.case}: {sim.real.n} real + {sim.scene.virtual.n} virtual particles, "
+              f"model {sim.model.name}, dt = {sim.dt:.4g} s, {sim.n_steps} steps -> {out}")
+    bar = tqdm(total=sim.n_steps, unit="step", disable=args.quiet, dynamic_ncols=True,
+               bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, "
+                          "{rate_fmt}{postfix}]")
+
+    def progress(s):
+        bar.update(1)
+        if s.step_count % 20 == 0 or s.step_count == s.n_steps:
+            bar.set_postfix_str(f"t = {s.time:.4g} s", refresh=False)
+
     t0 = _time.perf_counter()
-
-    def row(h):
-        bal = (h["kinetic"] + h["strain"]) / h["external_work"] if h["external_work"] else np.nan
-        print(f"{h['time']:12.5f} {h['kinetic']:12.5g} {h['strain']:12.5g} "
-              f"{h['external_work']:12.5g} {bal:8.4f}")
-
-    def monitor(s):
-        if not (np.isfinite(s.real.velocity).all() and np.isfinite(s.real.stress).all()):
-            raise FloatingPointError(f"non-finite field at step {s.step_count}, t = {s.time:.6g} s")
-        if s.step_count % every == 0 or s.step_count == s.n_steps:
-            row({"time": s.time, **s.energy()})
-
-    row({"time": sim.time, **sim.energy()})
     try:
-        sim.run(callback=monitor)
-    except FloatingPointError as exc:
-        return _fail(3, str(exc))
+        sim.run(out, callback=progress)
+    except NumericalFailure as exc:
+        bar.close()
+        return _fail(EXIT_NUMERICAL, f"{args.case}: {exc}; results up to step "
+                                     f"{exc.step - 1} are in {out}")
+    bar.close()
     wall = _time.perf_counter() - t0
-    print(f"done in {wall:.2f} s ({sim.n_steps * sim.real.n / wall:.3g} particle-steps/s); "
-          "energies in J/m (plane stress, per unit thickness)")
+    if not args.quiet:
+        e = sim.energy()
+        stored = e["kinetic"] + e["strain"] + sim.vp_dissipation
+        balance = stored / e["external_work"] if e["external_work"] else float("nan")
+        print(f"wrote {out}: {wall:.2f} s wall, {sim.n_steps * sim.real.n / wall:.3g} "
+              f"particle-steps/s; (kinetic + strain + dissipated) / external work = {balance:.4f}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from .boundary import is_free
+
+    case = load(args.case)
+    sim = _simulation(case, args.case)
+    g = case.geometry
+    shape = f"bar, L = {g.length} m" if g.kind == "bar" else (
+        f"rectangle {g.width} m x {g.height} m, {g.nx} x {g.ny}")
+    print(f"{args.case}: valid")
+    print(f"  geometry   {shape}; spacing {sim.scene.spacing:.4g} m, h = {sim.scene.h:.4g} m")
+    print(f"  particles  {sim.real.n} real, {sim.scene.virtual.n} virtual")
+    print(f"  time       end {case.time.end:g} s, dt = {sim.dt:.4g} s, {sim.n_steps} steps "
+          f"(wave speed {sim.wave_speed:.4g} m/s)")
+    print(f"  model      {sim.model.name}: " + ", ".join(
+        f"{k} = {v:g}" for k, v in sim.parameters.model_dump().items()))
+    for side, idx in sim.scene.sides.items():
+        held = [f"v_{'xy'[vc.component]}" for vc in sim.boundary.velocity if vc.side == side]
+        held += [f"t_{'xy'[tc.component]}" for tc in sim.boundary.traction
+                 if tc.side == side and not is_free(tc)]
+        print(f"  boundary   {side:<7} {idx.size:>4} particles: "
+              + (", ".join(held) + " prescribed" if held else "traction-free"))
+    print(f"  output     {case.output.file}: fields {case.output.fields}, "
+          f"{len(case.output.probes)} probes")
+    return 0
+
+
+def cmd_models(args) -> int:
+    from . import registry
+    from .docs import model_table
+
+    for name in registry.available():
+        try:
+            print(model_table(registry.load(name)))
+        except registry.UnknownModelError as exc:
+            print(f"{name}: {exc}\n")
+    return 0
+
+
+def cmd_schema(args) -> int:
+    from .case import Case
+    from .docs import case_markdown
+
+    print(case_markdown() if args.markdown else json.dumps(Case.model_json_schema(), indent=2))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .plot import PlotError, plot_field, plot_probe
+
+    path = Path(args.result)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    png = args.output or f"{path.with_suffix('')}_{args.var}.png"
+    try:
+        if args.probe:
+            plot_probe(path, args.var, args.probe, png)
+        else:
+            plot_field(path, args.var, png, time=args.time, deformed=args.deformed,
+                       mirror=args.mirror)
+    except PlotError as exc:
+        raise InputError(str(exc)) from None
+    print(f"wrote {png}")
     return 0
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="tsph", description=__doc__)
+    parser = argparse.ArgumentParser(prog="tsph", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="run a case file and print its energy history")
+    p = sub.add_parser("run", help="run a case file and write its netCDF result")
     p.add_argument("case")
+    p.add_argument("-o", "--output", help="result file (default: output.file)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("check", help="validate a case file and print a summary")
+    p.add_argument("case")
+    p.set_defaults(func=cmd_check)
+    p = sub.add_parser("models", help="list installed models, parameters and state")
+    p.set_defaults(func=cmd_models)
+    p = sub.add_parser("schema", help="print the case file's JSON Schema")
+    p.add_argument("--markdown", action="store_true", help="print docs/case-file.md instead")
+    p.set_defaults(func=cmd_schema)
+    p = sub.add_parser("plot", help="draw a particle field, or a probe's time history")
+    p.add_argument("result")
+    p.add_argument("--var", required=True, help="variable name, e.g. stress_yy or ebar_vp")
+    p.add_argument("--time", type=float, help="snapshot nearest this time [s] (default: last)")
+    p.add_argument("--deformed", type=float, metavar="SCALE",
+                   help="draw on the deformed configuration, displacement x SCALE")
+    p.add_argument("--mirror", action="store_true", help="mirror about x = 0 (symmetry axis)")
+    p.add_argument("--probe", help="plot this probe's time history instead")
+    p.add_argument("-o", "--output", help="PNG file")
+    p.set_defaults(func=cmd_plot)
     args = parser.parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        return _fail(EXIT_INPUT, str(exc))
+    except KeyboardInterrupt:
+        return _fail(130, "interrupted")
 
 
 if __name__ == "__main__":

@@ -83,6 +83,10 @@ class TaylorIntegrator:
         self.source = source
         self.numerics = numerics or Numerics()
         self.dim = scene.dim
+        #: viscoplastic work dissipated in the last step and the fraction of
+        #: particles above yield in it (zero for a model without a source)
+        self.dissipated = 0.0
+        self.active_fraction = 0.0
 
     def step(self, t, dt, velocity, stress, state):
         """Advance in place from t to t + dt."""

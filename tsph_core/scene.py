@@ -120,3 +120,23 @@ def _assemble(real, virtual, sides, weights, spacing, h_factor) -> Scene:
     rv = build_operator(virtual.x, real.x, real.volume, h)
     vr = build_operator(real.x, virtual.x, virtual.volume, h)
     return Scene(real, virtual, sides, weights, spacing, h, rv, vr)
+
+
+def probe_operator(scene: Scene, points: np.ndarray) -> Operator:
+    """Corrected interpolation from the real particles to arbitrary points.
+
+    Linear fields are reproduced exactly.  A point that coincides with a real
+    particle (within 1e-9 spacings) takes that particle's value exactly: the
+    least-squares fit is not interpolatory, and a probe placed on a particle
+    should read the particle.
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    op = build_operator(points, scene.real.x, scene.real.volume, scene.h)
+    interp = op.interp.copy()
+    for i, p in enumerate(points):
+        d = np.linalg.norm(scene.real.x - p, axis=1)
+        j = int(np.argmin(d))
+        if d[j] < 1e-9 * scene.spacing:
+            sl = slice(op.indptr[i], op.indptr[i + 1])
+            interp[sl] = (op.indices[sl] == j).astype(float)
+    return Operator(op.indptr, op.indices, interp, op.grad, op.n_source)

@@ -11,6 +11,19 @@ from .boundary import compile_boundary
 from .case import Case, build_load
 from .integrator import Numerics, TaylorIntegrator
 from .model import elastic_matrix, wave_speed
+from .recorder import Recorder, open_result
+
+
+class NumericalFailure(RuntimeError):
+    """A field became non-finite or left the physical range: the run is stopped."""
+
+    def __init__(self, step, time, particle, variable, value):
+        self.step, self.time, self.particle, self.variable, self.value = (
+            step, time, particle, variable, value)
+        super().__init__(
+            f"numerical blow-up at step {step}, t = {time:.6g} s: {variable} = {value:.4g} "
+            f"at real particle {particle}"
+        )
 
 
 @dataclass
@@ -26,6 +39,26 @@ class RealParticles:
     @property
     def n(self) -> int:
         return self.x.shape[0]
+
+
+class _Schedule:
+    """Decides when an interval-sampled series is due: at the first step at or
+    after each multiple of its interval (an interval of 0 means every step)."""
+
+    def __init__(self, dt):
+        self.tol = 0.5 * dt
+        self.next = {}
+
+    def __call__(self, name, interval, time, force=False):
+        if not interval:
+            return True
+        nxt = self.next.get(name, 0.0)
+        if not (force or time >= nxt - self.tol):
+            return False
+        while nxt <= time + self.tol:
+            nxt += interval
+        self.next[name] = nxt
+        return True
 
 
 class Simulation:
@@ -63,15 +96,25 @@ class Simulation:
             Numerics(num.filter_strength, num.boundary_closure),
         )
         n = self.scene.real.n
-        nstress = 1 if dim == 1 else 3
+        s0 = case.initial.stress
+        stress0 = [s0.xx] if dim == 1 else [s0.xx, s0.yy, s0.xy]
         state0 = [sv.initial_value(p) for sv in self.model.state]
         self.real = RealParticles(
             x=self.scene.real.x,
             volume=self.scene.real.volume,
             velocity=np.zeros((n, dim)),
-            stress=np.zeros((n, nstress)),
+            stress=np.tile(np.array(stress0, dtype=float), (n, 1)),
             state=np.tile(np.array(state0, dtype=float), (n, 1)).reshape(n, len(state0)),
         )
+        #: displacement from the reference configuration [m] (trapezoidal in time)
+        self.displacement = np.zeros((n, dim))
+        #: viscoplastic work dissipated so far (0 for a model without a source)
+        self.vp_dissipation = 0.0
+        #: fraction of particles above their yield surface in the last step
+        self.active_fraction = 0.0
+        # |v| above 100 wave speeds or |sigma| above 100 E is no longer small-strain
+        # dynamics: treat it as a blow-up, as for a non-finite value
+        self._limits = (100.0 * wave_speed(p.E, p.nu, p.density, dim), 100.0 * p.E)
         self.wave_speed = wave_speed(p.E, p.nu, p.density, dim)
         t = case.time
         dt = t.dt if t.dt is not None else t.cfl * self.scene.spacing / self.wave_speed
@@ -85,12 +128,19 @@ class Simulation:
         self._power = self.boundary.external_power(self.real.velocity, self.real.stress)
 
     def step(self, k: int = 1) -> None:
-        """Advance ``k`` steps of size ``dt``."""
+        """Advance ``k`` steps of size ``dt``.
+
+        Raises :class:`NumericalFailure` when a field blows up."""
         r = self.real
         for _ in range(k):
+            v_old = r.velocity.copy()
             self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state)
             self.step_count += 1
             self.time = self.step_count * self.dt
+            self._check()
+            self.displacement += 0.5 * self.dt * (v_old + r.velocity)
+            self.vp_dissipation += self.integrator.dissipated
+            self.active_fraction = self.integrator.active_fraction
             power = self.boundary.external_power(r.velocity, r.stress)
             # external work: trapezoidal rule in time of the boundary power
             self.external_work += 0.5 * self.dt * (self._power + power)
@@ -105,13 +155,66 @@ class Simulation:
             "external_work": self.external_work,
         }
 
-    def run(self, every: int = 0, callback=None) -> list[dict]:
-        """Step to ``time.end``; returns the energy history sampled every ``every`` steps."""
-        history = [{"time": self.time, **self.energy()}]
+    def _check(self) -> None:
+        r = self.real
+        for name, field, limit, labels in (
+            ("velocity", r.velocity, self._limits[0], "xy"),
+            ("stress", r.stress, self._limits[1], ("xx", "yy", "xy")),
+        ):
+            bad = ~(np.abs(field) <= limit)  # catches NaN as well
+            if bad.any():
+                i, c = np.argwhere(bad)[0]
+                raise NumericalFailure(self.step_count, self.time, int(i),
+                                       f"{name}_{labels[c]}", float(field[i, c]))
+
+    def advance(self, callback=None) -> None:
+        """Step to ``time.end`` without recording; ``callback(sim)`` after each step."""
         while self.step_count < self.n_steps:
             self.step(1)
             if callback is not None:
                 callback(self)
-            if (every and self.step_count % every == 0) or self.step_count == self.n_steps:
-                history.append({"time": self.time, **self.energy()})
-        return history
+
+    def run(self, path=None, callback=None):
+        """Step to ``time.end``, recording to ``path`` (default ``output.file``).
+
+        Returns the results as an ``xarray.DataTree``.  On a numerical
+        blow-up the file keeps everything recorded up to the failing step,
+        and :class:`NumericalFailure` is raised."""
+        out = self.case.output
+        path = path or out.file or "tsph.nc"
+        probes = None
+        if out.probes:
+            probes = scene_mod.probe_operator(self.scene, [p.at for p in out.probes])
+        rec = Recorder(path, self, probes, [p.name for p in out.probes])
+        field_every = out.field_interval or self.case.time.end / 10
+        probe_every = out.probe_interval or 0.0
+        history_every = out.history_interval or 0.0
+        # samples fall on the first step at or after each multiple of the
+        # interval (within dt/2), so they do not drift
+        due = _Schedule(self.dt)
+
+        def sample(force=False):
+            if probes is not None and due("probe", probe_every, self.time, force):
+                rec.sample_probes()
+            if rec.history and due("history", history_every, self.time, force):
+                rec.sample_history()
+
+        sample(force=True)
+        rec.snapshot()
+        due("field", field_every, 0.0, True)
+        status = "failed"
+        try:
+            while self.step_count < self.n_steps:
+                self.step(1)
+                last = self.step_count == self.n_steps
+                sample(force=last)
+                if due("field", field_every, self.time, last):
+                    rec.snapshot()
+                elif self.step_count % 500 == 0:
+                    rec.flush()
+                if callback is not None:
+                    callback(self)
+            status = "completed"
+        finally:
+            rec.close(status)
+        return open_result(path)

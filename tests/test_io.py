@@ -1,0 +1,179 @@
+"""Acceptance of [io]: examples, result files, kill safety, probes, schema, docs."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import netCDF4
+import numpy as np
+import pytest
+import tomllib
+import xarray as xr
+
+import tsph_core as tsph
+from tsph_core import scene
+from tsph_core.cli import main
+from tsph_core.docs import case_markdown
+
+ROOT = Path(__file__).parents[1]
+EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
+#: examples small enough to run in the test suite (a few seconds each)
+SMALL = ["bar_pulse.toml", "bar_step.toml", "plane_wave.toml", "soil_elastic.toml"]
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_every_example_passes_check(path, capsys):
+    assert main(["check", str(path)]) == 0
+    assert "valid" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", SMALL)
+def test_small_examples_run(name, tmp_path, capsys):
+    out = tmp_path / "r.nc"
+    assert main(["run", str(ROOT / "examples" / name), "-o", str(out), "--quiet"]) == 0
+    tree = tsph.open_result(out)
+    case = tsph.load_case(ROOT / "examples" / name)
+    assert float(tree["fields"]["time"][-1]) == pytest.approx(case.time.end, rel=1e-12)
+    assert tree.attrs["status"] == "completed"
+
+
+def test_round_trip(tmp_path):
+    case = tsph.load_case(ROOT / "examples" / "soil_elastic.toml")
+    case.time.end = 0.01
+    case.output.field_interval = 0.005
+    out = tmp_path / "soil.nc"
+    tree = tsph.Simulation(case).run(out)
+    probes = xr.open_dataset(out, group="probes")
+    assert list(probes["probe"].values) == ["centre", "top_corner"]
+    assert probes["velocity_y"].dims == ("time", "probe")
+    assert probes["stress_yy"].attrs["units"] == "Pa"
+    fields = tree["fields"].ds
+    assert fields["velocity_x"].dims == ("time", "particle")
+    assert set(fields.coords) >= {"time", "x", "y"}
+    expected = {"velocity_x", "velocity_y", "stress_xx", "stress_yy", "stress_xy",
+                "displacement_x", "displacement_y"}
+    assert set(fields.data_vars) == expected
+    for group in ("fields", "probes", "history"):
+        for v in tree[group].ds.data_vars.values():
+            assert v.attrs["units"] and v.attrs["long_name"], v.name
+    hist = tree["history"].ds
+    assert {"kinetic_energy", "strain_energy", "external_work", "dt"} <= set(hist.data_vars)
+    assert "vp_dissipation" not in hist  # linear elastic: no dissipation to report
+    assert hist["kinetic_energy"].attrs["units"] == "J/m"
+    assert json.loads(tree.attrs["case"]) == json.loads(case.model_dump_json())
+    assert tree.attrs["model"] == "linear_elastic" and tree.attrs["tsph_version"]
+    assert tree.attrs["start_time"] <= tree.attrs["end_time"]
+    # the snapshots: t = 0, 0.005, 0.01 (final state always written)
+    np.testing.assert_allclose(fields["time"].values, [0.0, 0.005, 0.01], atol=1e-12)
+    # the top moves at the ramped velocity: v(t) = -t / 0.05 m/s
+    top = fields["y"].values == 1.0
+    np.testing.assert_allclose(fields["velocity_y"].isel(time=-1).values[top], -0.2)
+
+
+def _snapshots(path):
+    try:
+        with netCDF4.Dataset(path) as nc:
+            return len(nc["fields"].dimensions["time"])
+    except (OSError, IndexError, KeyError, RuntimeError):  # not created yet
+        return 0
+
+
+def test_killed_run_leaves_a_readable_file(tmp_path):
+    case = tmp_path / "long.toml"
+    text = (ROOT / "examples" / "soil_elastic.toml").read_text()
+    text = text.replace("end = 0.2 ", "end = 50.0 ").replace("field_interval = 0.02",
+                                                              "field_interval = 0.002")
+    case.write_text(text)
+    out = tmp_path / "long.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case), "-o",
+                             str(out), "--quiet"], stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while _snapshots(out) < 3 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.05)
+        seen = _snapshots(out)
+        assert seen >= 3
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    ds = xr.open_dataset(out, group="fields")
+    n = ds.sizes["time"]
+    assert n >= seen
+    dt = tsph.load_case(case).time.cfl * 0.025 / 209.7  # an upper bound on the step
+    assert np.abs(ds["time"].values - 0.002 * np.arange(n)).max() <= dt
+    assert np.isfinite(ds["stress_yy"].values).all()
+
+
+def test_probes_read_particles_exactly_and_linear_fields_between(rng):
+    sc = scene.rectangle(0.5, 1.0, 11, 21, 1.0)
+    f = rng.normal(size=(sc.real.n, 1))
+    at_particles = sc.real.x[[0, 7, 120, sc.real.n - 1]]
+    np.testing.assert_allclose(scene.probe_operator(sc, at_particles).interpolate(f)[:, 0],
+                               f[[0, 7, 120, sc.real.n - 1], 0], rtol=0, atol=1e-14)
+    between = rng.uniform([0, 0], [0.5, 1.0], size=(20, 2))
+    linear = (3.0 - 2.0 * sc.real.x[:, 0] + 5.0 * sc.real.x[:, 1])[:, None]
+    got = scene.probe_operator(sc, between).interpolate(linear)[:, 0]
+    np.testing.assert_allclose(got, 3.0 - 2.0 * between[:, 0] + 5.0 * between[:, 1], atol=1e-12)
+
+
+def test_schema_is_valid_and_examples_validate(capsys):
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    for path in EXAMPLES:
+        jsonschema.validate(tomllib.loads(path.read_text()), schema)
+
+
+def test_case_file_docs_match_the_schema():
+    doc = (ROOT / "docs" / "case-file.md").read_text()
+    assert doc.strip() == case_markdown().strip(), "regenerate: tsph schema --markdown > docs/case-file.md"
+
+
+def test_models_lists_parameters_with_units(capsys):
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    assert "`linear_elastic`" in out and "| `E` | Pa |" in out and "| `density` | kg/m^3 |" in out
+
+
+def test_plot_field_and_probe(tmp_path):
+    case = tsph.load_case(ROOT / "examples" / "soil_elastic.toml")
+    case.time.end = 0.01
+    out = tmp_path / "r.nc"
+    tsph.Simulation(case).run(out)
+    png = tmp_path / "f.png"
+    assert main(["plot", str(out), "--var", "stress_yy", "--deformed", "10", "--mirror",
+                 "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["plot", str(out), "--var", "velocity_y", "--probe", "centre", "-o",
+                 str(tmp_path / "p.png")]) == 0
+    assert main(["plot", str(out), "--var", "nope"]) == 2
+
+
+def test_blow_up_exits_3_naming_step_time_particle_variable(tmp_path, capsys):
+    text = (ROOT / "examples" / "soil_elastic.toml").read_text()
+    text = text.replace('model = "linear_elastic"', 'model = "unstable_model:Unstable"')
+    path = tmp_path / "unstable.toml"
+    path.write_text(text)
+    out = tmp_path / "unstable.nc"
+    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    import re
+    m = re.search(r"numerical blow-up at step (\d+), t = ([0-9.e+-]+) s: (stress_\w+) = \S+ "
+                  r"at real particle (\d+)", err)
+    assert m, err
+    step, t = int(m.group(1)), float(m.group(2))
+    tree = tsph.open_result(out)
+    assert tree.attrs["status"] == "failed"
+    hist = tree["history"].ds
+    # everything up to the step before the failure is in the file
+    assert hist.sizes["time"] == step
+    assert float(hist["time"][-1]) < t
+    assert np.isfinite(tree["fields"].ds["stress_yy"].values).all()

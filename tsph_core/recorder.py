@@ -1,0 +1,230 @@
+"""Results as netCDF4, written through xarray as the run goes.
+
+Three groups, each with an unlimited ``time`` dimension:
+
+* ``fields``  (time, particle): coordinates ``x`` (and ``y``), the reference
+  positions; variables ``velocity_x``, ``stress_xx``, ... and model state
+  variables under their declared names;
+* ``probes``  (time, probe): the same variables interpolated at points with
+  the corrected kernel;
+* ``history`` (time): ``kinetic_energy``, ``strain_energy``,
+  ``external_work``, ``dt``, and for a model with a source
+  ``vp_dissipation``, ``active_fraction`` and ``max_<state>``.
+
+xarray creates the file and its metadata; appending along ``time`` uses the
+netCDF4 library directly, opening and closing the file for each block so
+that the file on disk is complete and readable between blocks.  A run that
+is killed leaves every block written before the kill.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time as _time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Callable
+
+# A reader (xarray, ncdump) opening the result while the run appends to it
+# must not make the writer fail: HDF5's advisory file locks would.  Must be
+# set before the HDF5 library is loaded.
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+
+import netCDF4  # noqa: E402
+import numpy as np  # noqa: E402
+import xarray as xr  # noqa: E402
+
+AXES = ("x", "y")
+STRESS = ("xx", "yy", "xy")
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    units: str
+    long_name: str
+    value: Callable  # sim -> (n,) array on the real particles
+
+
+def field_variables(sim, requested: list[str]) -> list[Variable]:
+    """The recorded particle variables for the ``output.fields`` names."""
+    dim = sim.scene.dim
+    out = []
+    for group in requested:
+        if group == "velocity":
+            out += [Variable(f"velocity_{a}", "m/s", f"velocity, {a} component",
+                             lambda s, c=c: s.real.velocity[:, c]) for c, a in enumerate(AXES[:dim])]
+        elif group == "displacement":
+            out += [Variable(f"displacement_{a}", "m", f"displacement, {a} component",
+                             lambda s, c=c: s.displacement[:, c]) for c, a in enumerate(AXES[:dim])]
+        elif group == "stress":
+            comps = STRESS[:1] if dim == 1 else STRESS
+            out += [Variable(f"stress_{k}", "Pa", f"Cauchy stress {k} (tension positive)",
+                             lambda s, c=c: s.real.stress[:, c]) for c, k in enumerate(comps)]
+        else:
+            k = [sv.name for sv in sim.model.state].index(group)
+            sv = sim.model.state[k]
+            out.append(Variable(sv.name, sv.units, sv.long_name, lambda s, k=k: s.real.state[:, k]))
+    return out
+
+
+def history_variables(sim) -> list[Variable]:
+    e_units = "J/m^2" if sim.scene.dim == 1 else "J/m"
+    per = "per unit area" if sim.scene.dim == 1 else "per unit thickness"
+    out = [
+        Variable("kinetic_energy", e_units, f"kinetic energy, {per}", lambda s: s.energy()["kinetic"]),
+        Variable("strain_energy", e_units, f"elastic strain energy, {per}",
+                 lambda s: s.energy()["strain"]),
+        Variable("external_work", e_units, f"work done by boundary tractions, {per}",
+                 lambda s: s.external_work),
+        Variable("dt", "s", "time step", lambda s: s.dt),
+    ]
+    if sim.model.has_source:
+        out += [
+            Variable("vp_dissipation", e_units, f"dissipated viscoplastic work, {per}",
+                     lambda s: s.vp_dissipation),
+            Variable("active_fraction", "1", "fraction of particles above yield in the last step",
+                     lambda s: s.active_fraction),
+        ]
+        for k, sv in enumerate(sim.model.state):
+            out.append(Variable(f"max_{sv.name}", sv.units, f"largest {sv.long_name}",
+                                lambda s, k=k: float(s.real.state[:, k].max())))
+    return out
+
+
+def _attrs(v: Variable) -> dict:
+    return {"units": v.units, "long_name": v.long_name}
+
+
+class Recorder:
+    """Writes one run's results to ``path`` (see the module docstring)."""
+
+    def __init__(self, path, sim, probe_operator=None, probe_names=()):
+        self.path = str(path)
+        self.sim = sim
+        out = sim.case.output
+        self.fields = field_variables(sim, out.fields)
+        self.history = history_variables(sim) if out.history else []
+        self.probe_operator = probe_operator
+        self.probe_names = list(probe_names)
+        self.probe_vars = field_variables(sim, out.fields) if probe_names else []
+        self._rows = {"probes": [], "history": []}
+        dim = sim.scene.dim
+        version = getattr(sim.model, "version", "unknown")
+        from . import __version__
+
+        root = xr.Dataset(attrs={
+            "title": "tsph result",
+            "case": sim.case.model_dump_json(),
+            "model": sim.model.name,
+            "model_version": str(version),
+            "tsph_version": __version__,
+            "start_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "end_time": "",
+            "conventions": "SI units; stress tension positive; energies per unit "
+                           + ("area" if dim == 1 else "thickness"),
+        })
+        root.to_netcdf(self.path, mode="w", engine="netcdf4")
+        x = sim.real.x
+        coords = {"time": ("time", np.zeros(0), {"units": "s", "long_name": "time"})}
+        for c, a in enumerate(AXES[:dim]):
+            coords[a] = ("particle", x[:, c], {"units": "m", "long_name": f"reference {a}"})
+        n = sim.real.n
+        fields = xr.Dataset(
+            {v.name: (("time", "particle"), np.zeros((0, n)), _attrs(v)) for v in self.fields},
+            coords=coords,
+        )
+        fields.to_netcdf(self.path, group="fields", mode="a", unlimited_dims=["time"],
+                         engine="netcdf4")
+        if self.probe_names:
+            at = np.asarray([p.at for p in out.probes])
+            pcoords = {"time": coords["time"], "probe": ("probe", np.array(self.probe_names, dtype=object))}
+            for c, a in enumerate(AXES[:dim]):
+                pcoords[a] = ("probe", at[:, c], {"units": "m", "long_name": f"probe {a}"})
+            np_ = len(self.probe_names)
+            probes = xr.Dataset(
+                {v.name: (("time", "probe"), np.zeros((0, np_)), _attrs(v)) for v in self.probe_vars},
+                coords=pcoords,
+            )
+            probes.to_netcdf(self.path, group="probes", mode="a", unlimited_dims=["time"],
+                             engine="netcdf4")
+        if self.history:
+            hist = xr.Dataset({v.name: (("time",), np.zeros(0), _attrs(v)) for v in self.history},
+                              coords={"time": coords["time"]})
+            hist.to_netcdf(self.path, group="history", mode="a", unlimited_dims=["time"],
+                           engine="netcdf4")
+
+    @contextmanager
+    def _append(self):
+        """The file opened for appending; retried for a few seconds if another
+        process holds it (a reader that does use HDF5 locking)."""
+        for attempt in range(50):
+            try:
+                nc = netCDF4.Dataset(self.path, "a")
+                break
+            except OSError:
+                if attempt == 49:
+                    raise
+                _time.sleep(0.1)
+        try:
+            yield nc
+        finally:
+            nc.close()
+
+    # -- sampling -----------------------------------------------------------
+    def snapshot(self) -> None:
+        """Append the current particle fields (and everything buffered) now."""
+        s = self.sim
+        with self._append() as nc:
+            self._append_rows(nc)
+            g = nc["fields"]
+            k = len(g.dimensions["time"])
+            g["time"][k] = s.time
+            for v in self.fields:
+                g[v.name][k, :] = v.value(s)
+
+    def sample_probes(self) -> None:
+        s = self.sim
+        values = {}
+        for v in self.probe_vars:
+            values[v.name] = self.probe_operator.interpolate(v.value(s)[:, None])[:, 0]
+        self._rows["probes"].append((s.time, values))
+
+    def sample_history(self) -> None:
+        s = self.sim
+        self._rows["history"].append((s.time, {v.name: v.value(s) for v in self.history}))
+
+    def flush(self) -> None:
+        if any(self._rows.values()):
+            with self._append() as nc:
+                self._append_rows(nc)
+
+    def _append_rows(self, nc) -> None:
+        for group, rows in self._rows.items():
+            if not rows:
+                continue
+            g = nc[group]
+            k = len(g.dimensions["time"])
+            m = len(rows)
+            g["time"][k:k + m] = np.array([t for t, _ in rows])
+            for name in rows[0][1]:
+                g[name][k:k + m, ...] = np.array([r[name] for _, r in rows])
+            rows.clear()
+
+    def close(self, status: str = "completed") -> None:
+        self.flush()
+        with self._append() as nc:
+            nc.end_time = datetime.now(timezone.utc).isoformat(timespec="seconds")
+            nc.status = status
+
+
+def open_result(path) -> xr.DataTree:
+    """Open a result file as an ``xarray.DataTree`` (groups fields, probes, history)."""
+    return xr.open_datatree(path, engine="netcdf4")
+
+
+def case_of(tree_or_path) -> dict:
+    """The validated case stored in a result file, as a dict."""
+    tree = open_result(tree_or_path) if not isinstance(tree_or_path, xr.DataTree) else tree_or_path
+    return json.loads(tree.attrs["case"])
