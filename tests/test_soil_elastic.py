@@ -16,7 +16,7 @@ def test_elastic_soil_sample_is_bounded_and_does_no_source_work(monkeypatch):
     case = tsph.load_case(EXAMPLE)
     assert case.time.end == 0.2
     sim = tsph.Simulation(case)
-    assert sim.integrator.source is None
+    assert sim.integrator.model is None
     vmax = []
     sim.advance(callback=lambda s: vmax.append(np.abs(s.real.velocity).max()))
     assert sim.time == pytest.approx(0.2, abs=1e-12)
@@ -43,6 +43,6 @@ def test_a_model_with_a_source_is_called():
 
     case = tsph.load_case(EXAMPLE)
     sim = tsph.Simulation(case)
-    sim.integrator.source = lambda s, q: Counting.source(None, s, q)
+    sim.integrator.model = Counting
     sim.step(3)
     assert len(calls) == 6  # twice per step: at t^n (step 1) and t^{n+1/2} (step 2)

@@ -1,6 +1,7 @@
 """tsph core: Taylor-SPH for waves, impact and viscoplastic failure in solids."""
 from .case import Case, load_case
 from .model import ConstitutiveModel, ElasticParameters, StateVariable, elastic_matrix
+from .point import material_point
 from .recorder import open_result
 from .simulation import NumericalFailure, Simulation
 
@@ -16,5 +17,6 @@ __all__ = [
     "StateVariable",
     "elastic_matrix",
     "load_case",
+    "material_point",
     "__version__",
 ]

@@ -140,6 +140,11 @@ class Numerics(_Strict):
         description="close step-2 boundary gradients with the prescribed values; "
         "turn off only to study the unclosed scheme, which is unstable in 2D",
     )
+    source_substep_limit: float = Field(
+        default=1.0, gt=0, le=1.5,
+        description="largest lambda*h of one explicit source substep, lambda the local "
+        "relaxation rate; particles with lambda*dt above it are sub-cycled [-]",
+    )
 
 
 class InitialStress(_Strict):

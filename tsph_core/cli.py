@@ -122,7 +122,7 @@ def cmd_check(args) -> int:
     print(f"  time       end {case.time.end:g} s, dt = {sim.dt:.4g} s, {sim.n_steps} steps "
           f"(wave speed {sim.wave_speed:.4g} m/s)")
     print(f"  model      {sim.model.name}: " + ", ".join(
-        f"{k} = {v:g}" for k, v in sim.parameters.model_dump().items()))
+        f"{k} = {v:g}" for k, v in sim.parameters.model_dump(by_alias=True).items()))
     for side, idx in sim.scene.sides.items():
         held = [f"v_{'xy'[vc.component]}" for vc in sim.boundary.velocity if vc.side == side]
         held += [f"t_{'xy'[tc.component]}" for tc in sim.boundary.traction
@@ -136,13 +136,49 @@ def cmd_check(args) -> int:
 
 def cmd_models(args) -> int:
     from . import registry
-    from .docs import model_table
+    from .docs import model_table, models_markdown
 
+    if args.markdown:
+        print(models_markdown())
+        return 0
     for name in registry.available():
         try:
             print(model_table(registry.load(name)))
         except registry.UnknownModelError as exc:
             print(f"{name}: {exc}\n")
+    return 0
+
+
+def cmd_point(args) -> int:
+    from . import registry
+    from .point import material_point
+
+    params = {}
+    for item in args.param:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise InputError(f"--param {item!r}: expected NAME=VALUE")
+        try:
+            params[key] = float(value)
+        except ValueError:
+            raise InputError(f"--param {key}: {value!r} is not a number") from None
+    try:
+        ds = material_point(args.model, params, args.strain_rate, args.t_end, args.steps,
+                            initial_stress=args.initial_stress)
+    except registry.UnknownModelError as exc:
+        raise InputError(str(exc)) from None
+    except ValidationError as exc:
+        raise InputError(f"model {args.model!r}: {_validation_message(exc)}") from None
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if args.output:
+        ds.to_netcdf(args.output, engine="netcdf4")
+    names = [v for v in ds.data_vars if v != "substeps"]
+    print(f"{'time [s]':>12} " + " ".join(f"{n:>14}" for n in names))
+    for k in range(0, ds.sizes["time"], max(1, ds.sizes["time"] // 10)):
+        print(f"{float(ds.time[k]):12.5g} " + " ".join(f"{float(ds[n][k]):14.6g}" for n in names))
+    k = ds.sizes["time"] - 1
+    print(f"{float(ds.time[k]):12.5g} " + " ".join(f"{float(ds[n][k]):14.6g}" for n in names))
     return 0
 
 
@@ -186,7 +222,19 @@ def main(argv=None) -> int:
     p.add_argument("case")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("models", help="list installed models, parameters and state")
+    p.add_argument("--markdown", action="store_true", help="print docs/models.md")
     p.set_defaults(func=cmd_models)
+    p = sub.add_parser("point", help="material-point driver: one particle, constant strain rate")
+    p.add_argument("model", help="model name or module:Class")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a model parameter (repeat)")
+    p.add_argument("--strain-rate", nargs="+", type=float, required=True,
+                   help="eps_dot (1D) or eps_xx eps_yy gamma_xy (plane stress) [1/s]")
+    p.add_argument("--t-end", type=float, required=True, help="end time [s]")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--initial-stress", nargs="+", type=float, help="[Pa]")
+    p.add_argument("-o", "--output", help="write the series as netCDF")
+    p.set_defaults(func=cmd_point)
     p = sub.add_parser("schema", help="print the case file's JSON Schema")
     p.add_argument("--markdown", action="store_true", help="print docs/case-file.md instead")
     p.set_defaults(func=cmd_schema)
@@ -207,6 +255,9 @@ def main(argv=None) -> int:
         return _fail(EXIT_INPUT, str(exc))
     except KeyboardInterrupt:
         return _fail(130, "interrupted")
+    except BrokenPipeError:  # output piped into head, say
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import source
 from .boundary import BoundaryConditions
+from .operators import csr_max
 from .scene import Scene
 
 
@@ -58,13 +60,14 @@ class Numerics:
 
     filter_strength: float = 0.3
     boundary_closure: bool = True
+    source_substep_limit: float = 1.0
 
 
 class TaylorIntegrator:
     """Advances (velocity, stress, state) on the real particles by one step.
 
-    ``source`` is ``None`` for a model without a source term; otherwise a
-    callable ``source(stress, state) -> (eps_dot_vp, state_rate)``.
+    ``model`` is ``None`` for a model without a source term (the core then
+    does no source work); otherwise the model class, with ``parameters``.
     """
 
     def __init__(
@@ -73,14 +76,16 @@ class TaylorIntegrator:
         elastic: np.ndarray,
         density: float,
         boundary: BoundaryConditions,
-        source=None,
+        model=None,
+        parameters=None,
         numerics: Numerics | None = None,
     ):
         self.scene = scene
         self.elastic = elastic
         self.density = density
         self.boundary = boundary
-        self.source = source
+        self.model = model
+        self.parameters = parameters
         self.numerics = numerics or Numerics()
         self.dim = scene.dim
         #: viscoplastic work dissipated in the last step and the fraction of
@@ -97,33 +102,79 @@ class TaylorIntegrator:
         g = sc.rv.gradient(u)
         v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
         rate = strain_rate(g[:, :dim])
-        state_half = None
-        if self.source is not None:
-            s_int = u_v[:, dim:]
-            state_v = sc.rv.interpolate(state) if state.shape[1] else state
-            ep, srate = self.source(s_int, state_v)
-            rate = rate - ep
-            state_half = state_v + 0.5 * dt * srate
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
+        state_half = state_v = None
+        if self.model is not None:
+            state_v = sc.rv.interpolate(state)
+            s_half, state_half = self._predict_source(
+                u_v[:, dim:], state_v, rate, s_half, 0.5 * dt)
         # step 2: virtual (t^{n+1/2}) -> real (t^{n+1}); seed eqs. 11, 13
         u_half = np.concatenate([v_half, s_half], axis=1)
         g = sc.vr.gradient(u_half)
         if self.numerics.boundary_closure:
             self.boundary.closed_gradient(t + 0.5 * dt, u_half, g)
         rate = strain_rate(g[:, :dim])
-        if self.source is not None:
-            ep, srate = self.source(s_half, state_half)
-            rate = rate - sc.vr.interpolate(ep)
-            if state.shape[1]:
-                state += dt * sc.vr.interpolate(srate)
         velocity += (dt / self.density) * stress_divergence(g[:, dim:])
-        stress += dt * rate @ self.elastic.T
+        if self.model is None:
+            stress += dt * rate @ self.elastic.T
+        else:
+            self._correct_source(stress, state, rate, u_v[:, dim:], state_v,
+                                 s_half, state_half, dt)
         if self.numerics.filter_strength:
             u = np.concatenate([velocity, stress], axis=1)
             u -= fourth_order_filter(sc, u, self.numerics.filter_strength)
             velocity[:] = u[:, :dim]
             stress[:] = u[:, dim:]
         self.boundary.impose(t + dt, velocity, stress)
+
+    # -- the viscoplastic source (tsph_core/source.py) ------------------------
+    def _predict_source(self, s_interp, q_interp, rate, s_half, tau):
+        """Step 1 with the source: forward Euler over tau = dt/2 from the
+        interpolated state (seed eq. 12), sub-cycled where lambda tau > 1."""
+        m, prm, D = self.model, self.parameters, self.elastic
+        q_half = q_interp.copy()
+        act = np.flatnonzero(source.active(m, prm, s_interp[:], q_interp))
+        if act.size:
+            r, qd, _ = source.relaxation(m, prm, D, s_interp[act], q_interp[act])
+            s_half[act] -= tau * r
+            q_half[act] += tau * qd
+            lam = source.stiffness(m, prm, D, s_interp[act], q_interp[act], rate=r)
+            limit = self.numerics.source_substep_limit
+            stiff = lam * tau > limit
+            if stiff.any():
+                i = act[stiff]
+                s_half[i], q_half[i], _ = source.subcycle(
+                    m, prm, D, s_interp[i], q_interp[i], rate[i], tau,
+                    source.substeps(lam[stiff], tau, limit), method="euler")
+        return s_half, q_half
+
+    def _correct_source(self, stress, state, rate, s_start, q_start, s_half, q_half, dt):
+        """Step 2 with the source: the source at t^{n+1/2} (virtual) interpolated
+        to the real particles (seed eq. 13), except where a neighbouring virtual
+        particle is stiff (lambda dt > 1): there the local ODE is sub-cycled
+        with the explicit midpoint rule from the real particle's own state."""
+        sc, m, prm, D = self.scene, self.model, self.parameters, self.elastic
+        nv, ns = s_half.shape
+        act = np.flatnonzero(source.active(m, prm, s_half, q_half))
+        self.active_fraction = act.size / nv
+        r_v = np.zeros((nv, ns))
+        qd_v = np.zeros_like(q_half)
+        lam_v = np.zeros(nv)
+        if act.size:
+            r_v[act], qd_v[act], _ = source.relaxation(m, prm, D, s_half[act], q_half[act])
+            lam_v[act] = source.stiffness(m, prm, D, s_half[act], q_half[act], rate=r_v[act])
+        s_old, q_old = stress.copy(), state.copy()
+        stress += dt * (rate @ D.T - sc.vr.interpolate(r_v))
+        state += dt * sc.vr.interpolate(qd_v)
+        lam_r = csr_max(sc.vr.indptr, sc.vr.indices, lam_v)
+        limit = self.numerics.source_substep_limit
+        stiff = np.flatnonzero(lam_r * dt > limit)
+        if stiff.size:
+            own = source.stiffness(m, prm, D, s_old[stiff], q_old[stiff])
+            stress[stiff], state[stiff], _ = source.subcycle(
+                m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
+                source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
+        self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
 
 
 def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float) -> np.ndarray:
@@ -141,4 +192,10 @@ def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float) -> np.ndar
         return scene.vr.interpolate(scene.rv.interpolate(f))
 
     d = roundtrip(u) - u
-    return strength * (roundtrip(d) - d)
+    d = roundtrip(d) - d
+    for _ in range(FILTER_ORDER // 2 - 2):
+        d = d - roundtrip(d)
+    return strength * d
+
+
+FILTER_ORDER = 4

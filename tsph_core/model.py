@@ -25,6 +25,13 @@ A model is a class (not an instance) with these attributes:
     ``xx, yy, xy`` in 2D (``xx`` in 1D), ``state`` is (n, nstate);
     returns the viscoplastic strain rate in engineering components
     (``xx, yy, gamma_xy`` in 2D) and the state rates (n, nstate).
+``active(parameters, stress, state) -> bool array`` (optional)
+    the yield check ``F > F0``; only active particles are passed to
+    ``source``.  Without it every particle is active.
+
+State-variable rates come back in the order of ``state``.  The core
+integrates the source over each step (:mod:`tsph_core.source`); a model
+only evaluates rates.
 
 Stress is tension-positive throughout.
 """
@@ -100,3 +107,50 @@ def elastic_matrix(E: float, nu: float, dim: int) -> np.ndarray:
 def wave_speed(E: float, nu: float, density: float, dim: int) -> float:
     """Fastest wave speed: sqrt(E/rho) in a bar, sqrt(E/(rho (1-nu^2))) in plane stress."""
     return float(np.sqrt(elastic_matrix(E, nu, dim)[0, 0] / density))
+
+
+# --- stress invariants shared by the models (tension-positive stress) ---------
+
+def tensor_components(stress: np.ndarray) -> np.ndarray:
+    """Full 3D components (xx, yy, zz, xy) of a 1D or plane-stress stress vector.
+
+    1D uniaxial stress: (sigma, 0, 0, 0).  Plane stress: (xx, yy, 0, xy).
+    """
+    n = stress.shape[0]
+    out = np.zeros((n, 4))
+    out[:, 0] = stress[:, 0]
+    if stress.shape[1] == 3:
+        out[:, 1] = stress[:, 1]
+        out[:, 3] = stress[:, 2]
+    return out
+
+
+def invariants(stress: np.ndarray):
+    r"""Mean pressure p (compression positive), deviator s and q = sqrt(3 J2).
+
+    ``p = -tr(sigma)/3``, ``s = sigma + p I`` (components xx, yy, zz, xy),
+    ``q = sqrt(3/2 s:s)`` with ``s:s = s_xx^2 + s_yy^2 + s_zz^2 + 2 s_xy^2``.
+    """
+    t = tensor_components(stress)
+    p = -(t[:, 0] + t[:, 1] + t[:, 2]) / 3.0
+    s = t.copy()
+    s[:, :3] += p[:, None]
+    ss = s[:, 0] ** 2 + s[:, 1] ** 2 + s[:, 2] ** 2 + 2.0 * s[:, 3] ** 2
+    return p, s, np.sqrt(1.5 * ss)
+
+
+def engineering_rate(rate4: np.ndarray, nstress: int) -> np.ndarray:
+    """In-plane engineering components of a tensor rate (xx, yy, zz, xy).
+
+    1D: ``(r_xx,)``; plane stress: ``(r_xx, r_yy, 2 r_xy)``.  The out-of-plane
+    component does not act on the in-plane stress (sigma_33 = 0).
+    """
+    if nstress == 1:
+        return rate4[:, :1].copy()
+    return np.column_stack([rate4[:, 0], rate4[:, 1], 2.0 * rate4[:, 3]])
+
+
+def equivalent_rate(rate4: np.ndarray) -> np.ndarray:
+    """sqrt(2/3 e:e) of a tensor rate, out-of-plane component included."""
+    ee = rate4[:, 0] ** 2 + rate4[:, 1] ** 2 + rate4[:, 2] ** 2 + 2.0 * rate4[:, 3] ** 2
+    return np.sqrt(2.0 / 3.0 * ee)

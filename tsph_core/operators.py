@@ -152,3 +152,16 @@ def csr_gradient(indptr, indices, grad, f):
                 for d in range(dim):
                     out[i, c, d] += fc * grad[k, d]
     return out
+
+
+@numba.njit(cache=True)
+def csr_max(indptr, indices, values):
+    """max over the CSR neighbours J of i of values[J] (0 for no neighbours)."""
+    n = indptr.size - 1
+    out = np.zeros(n)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            v = values[indices[k]]
+            if v > out[i]:
+                out[i] = v
+    return out

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import matplotlib
+import matplotlib.tri
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -40,14 +41,23 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
             y = y + deformed * snap["displacement_y"].values
     c = snap[var].values
     if mirror:
-        x, y, c = np.concatenate([-x, x]), np.concatenate([y, y]), np.concatenate([c, c])
+        image = snap["x"].values > 0  # particles on the axis are not repeated
+        x = np.concatenate([-x[image], x])
+        y, c = np.concatenate([y[image], y]), np.concatenate([c[image], c])
     own = ax is None
     if own:
         span = (np.ptp(x) or 1.0, np.ptp(y) or 1.0)
         fig, ax = plt.subplots(figsize=(4 + 4 * span[0] / max(span), 1 + 5 * span[1] / max(span)))
     if "y" in snap.coords:
-        size = max(2.0, 4000.0 / c.size)
-        art = ax.scatter(x, y, c=c, s=size, cmap="viridis", marker="s", linewidths=0)
+        # the lattice triangulated in the reference configuration, drawn
+        # (possibly deformed) with values interpolated linearly in each triangle
+        ref_x = snap["x"].values
+        if mirror:
+            ref_x = np.concatenate([-ref_x[image], ref_x])
+        tri = matplotlib.tri.Triangulation(ref_x, snap["y"].values if not mirror else
+                                           np.concatenate([snap["y"].values[image], snap["y"].values]))
+        tri = matplotlib.tri.Triangulation(x, y, tri.triangles)
+        art = ax.tripcolor(tri, c, shading="gouraud", cmap="viridis")
         ax.set_aspect("equal")
         ax.set_ylabel("y [m]")
         plt.colorbar(art, ax=ax, label=f"{var} [{ds[var].attrs.get('units', '')}]")

@@ -84,16 +84,10 @@ class Simulation:
                 for comp, load in getattr(b, kind).items():
                     side[kind][comp] = build_load(load)
         self.boundary = compile_boundary(self.scene, specs)
-        source = None
-        if self.model.has_source:
-            model, params = self.model, p
-
-            def source(stress, state):
-                return model.source(params, stress, state)
-
         self.integrator = TaylorIntegrator(
-            self.scene, self.elastic, self.density, self.boundary, source,
-            Numerics(num.filter_strength, num.boundary_closure),
+            self.scene, self.elastic, self.density, self.boundary,
+            self.model if self.model.has_source else None, p,
+            Numerics(num.filter_strength, num.boundary_closure, num.source_substep_limit),
         )
         n = self.scene.real.n
         s0 = case.initial.stress

@@ -1,0 +1,67 @@
+"""An independent reference for the material-point tests: the stress-state ODE
+sigma_dot = D (eps_dot - eps_dot_vp(sigma, state)) written with full 3 x 3
+tensors (numpy), not with the models' component formulas, and integrated by
+scipy's Radau at rtol 1e-10."""
+import numpy as np
+from scipy.integrate import solve_ivp
+
+I3 = np.eye(3)
+
+
+def tensor(sig):
+    t = np.zeros((3, 3))
+    t[0, 0] = sig[0]
+    if len(sig) == 3:
+        t[1, 1] = sig[1]
+        t[0, 1] = t[1, 0] = sig[2]
+    return t
+
+
+def von_mises_flow(t, state, prm):
+    s = t - np.trace(t) / 3 * I3
+    q = np.sqrt(1.5 * np.sum(s * s))
+    sy = max(prm["sigma_y0"] + prm.get("H", 0.0) * state[0], prm["sigma_y_min"])
+    if q <= sy:
+        return np.zeros((3, 3)), np.zeros(1)
+    eps = prm["gamma"] * ((q - sy) / sy) ** prm.get("N", 1.0) * 1.5 * s / q
+    return eps, np.array([np.sqrt(2 / 3 * np.sum(eps * eps))])
+
+
+def cam_clay_flow(t, state, prm):
+    pc = state[0]
+    p = -np.trace(t) / 3
+    s = t + p * I3
+    q = np.sqrt(1.5 * np.sum(s * s))
+    p = max(p, prm.get("p_min_ratio", 1e-3) * pc)
+    M = prm["M"]
+    f = p + q**2 / (M**2 * p)
+    if f <= pc:
+        return np.zeros((3, 3)), np.zeros(2)
+    n = -(1 - q**2 / (M**2 * p**2)) / 3 * I3 + 3 * s / (M**2 * p)
+    eps = prm["gamma"] * ((f - pc) / pc) ** prm.get("N", 1.0) * n
+    pc_dot = pc * (1 + prm["e0"]) / (prm["lambda"] - prm["kappa"]) * (-np.trace(eps))
+    return eps, np.array([pc_dot, np.sqrt(2 / 3 * np.sum(eps * eps))])
+
+
+def elastic(prm, n):
+    E, nu = prm["E"], prm["nu"]
+    if n == 1:
+        return np.array([[E]])
+    return E / (1 - nu**2) * np.array([[1, nu, 0], [nu, 1, 0], [0, 0, (1 - nu) / 2]])
+
+
+def reference(flow, prm, strain_rate, t_end, stress0, state0, times):
+    rate = np.atleast_1d(np.asarray(strain_rate, float))
+    n = rate.size
+    D = elastic(prm, n)
+
+    def rhs(_, y):
+        eps, qdot = flow(tensor(y[:n]), y[n:], prm)
+        evp = np.array([eps[0, 0]]) if n == 1 else np.array([eps[0, 0], eps[1, 1], 2 * eps[0, 1]])
+        return np.concatenate([D @ (rate - evp), qdot])
+
+    y0 = np.concatenate([np.atleast_1d(stress0).astype(float), state0])
+    sol = solve_ivp(rhs, (0, t_end), y0, method="Radau", rtol=1e-10, atol=1e-12 * np.maximum(np.abs(y0), 1.0),
+                    t_eval=times, max_step=t_end / 200)
+    assert sol.success, sol.message
+    return sol.y[:n].T, sol.y[n:].T
