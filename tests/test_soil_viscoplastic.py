@@ -6,6 +6,7 @@ import pytest
 
 import tsph_core as tsph
 from tsph_core import source
+from tsph_core.bands import find_bands
 
 ROOT = Path(__file__).parents[1]
 
@@ -50,3 +51,45 @@ def test_history_reports_the_active_fraction(half_sample):
     # yielding starts near t = 0.017 s (numerics notes): nothing active before 0.01 s
     assert np.all(a[h.time.values < 0.01] == 0.0)
     assert h.max_ebar_vp.values[-1] > 0.3
+
+
+# --- [paper]: the seed's shear bands ------------------------------------------
+
+def test_half_sample_forms_two_bands_meeting_the_axis_at_mid_height(half_sample):
+    _, tree = half_sample
+    f = tree["fields"].ds.isel(time=-1)
+    bands = find_bands(f.x.values, f.y.values, f.ebar_vp.values)
+    assert len(bands) == 2
+    low, high = sorted(bands, key=lambda b: b.start_y)
+    # one from the bottom-right corner region, one from the top-right one
+    assert low.start_x > 0.4 and low.start_y < 0.1
+    assert high.start_x > 0.4 and high.start_y > 0.9
+    for b in bands:
+        assert b.end_x < 0.1               # they run to the symmetry axis ...
+        assert 0.35 <= b.end_y <= 0.65     # ... and meet it near mid-height
+        assert 35.0 <= b.inclination_deg <= 60.0
+    # mirrored across the axis they form an X: the two meet each other
+    assert abs(low.end_y - high.end_y) < 0.15
+
+
+def test_full_sample_forms_four_symmetric_bands_from_the_corners():
+    """The full sample, reduced to 21 x 41 (spacing 0.05 m) to keep the suite fast."""
+    case = tsph.load_case(ROOT / "examples" / "soil_full.toml")
+    case.geometry.nx, case.geometry.ny = 21, 41
+    sim = tsph.Simulation(case)
+    sim.advance()
+    x, y = sim.real.x.T
+    e = sim.real.state[:, [sv.name for sv in sim.model.state].index("ebar_vp")]
+    grid = e.reshape(41, 21)
+    assert np.abs(grid - grid[:, ::-1]).max() <= 1e-6 * e.max()
+    bands = find_bands(x, y, e)
+    assert len(bands) == 4
+    bottom = sorted([b for b in bands if b.start_y < 0.5], key=lambda b: b.start_x)
+    top = sorted([b for b in bands if b.start_y > 1.5], key=lambda b: b.start_x)
+    assert len(bottom) == 2 and len(top) == 2
+    h = sim.scene.spacing
+    for left, right in (bottom, top):
+        assert left.start_x < 0.15 and right.start_x > 0.85
+        assert abs(left.start_x - (1.0 - right.start_x)) <= h
+        assert abs(left.start_y - right.start_y) <= h
+        assert abs(left.inclination_deg - right.inclination_deg) < 1.0

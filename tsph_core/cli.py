@@ -5,6 +5,8 @@
     tsph models                          list installed models
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
+    tsph point MODEL --param ... [...]   material-point driver
+    tsph bands OUT                       measure shear bands in ebar_vp
 
 Exit status: 0 success, 2 invalid input, 3 numerical failure.
 """
@@ -182,6 +184,24 @@ def cmd_point(args) -> int:
     return 0
 
 
+def cmd_bands(args) -> int:
+    from .bands import asdict, bands_of_result, table
+
+    path = Path(args.result)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    try:
+        bands = bands_of_result(path, var=args.var, time=args.time, threshold=args.threshold)
+    except (KeyError, ValueError, OSError) as exc:
+        raise InputError(str(exc).strip("'\"")) from None
+    if args.json:
+        print(json.dumps([asdict(b) for b in bands], indent=1))
+    else:
+        print(f"{path}: {len(bands)} bands in {args.var}")
+        print(table(bands))
+    return 0
+
+
 def cmd_schema(args) -> int:
     from .case import Case
     from .docs import case_markdown
@@ -238,6 +258,14 @@ def main(argv=None) -> int:
     p = sub.add_parser("schema", help="print the case file's JSON Schema")
     p.add_argument("--markdown", action="store_true", help="print docs/case-file.md instead")
     p.set_defaults(func=cmd_schema)
+    p = sub.add_parser("bands", help="find shear bands in a result's final field")
+    p.add_argument("result")
+    p.add_argument("--var", default="ebar_vp")
+    p.add_argument("--time", type=float, help="snapshot nearest this time [s] (default: last)")
+    p.add_argument("--threshold", type=float, default=0.5,
+                   help="ridge threshold, fraction of the field's 99th percentile")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bands)
     p = sub.add_parser("plot", help="draw a particle field, or a probe's time history")
     p.add_argument("result")
     p.add_argument("--var", required=True, help="variable name, e.g. stress_yy or ebar_vp")

@@ -1,0 +1,76 @@
+"""The seed's shear-band results: run times, band measures, resolution study.
+
+Runs (or reuses, from --results DIR) the half sample at 21 x 41, 41 x 81 and
+81 x 161 at the seed's fluidity gamma = 20 1/s and at gamma = 2 1/s, and
+the full sample; prints the band table of each and writes
+benchmarks/results/paper.json and the figures of docs/paper.md.
+
+    python benchmarks/paper.py [--results DIR] [--max-n 81]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import tsph_core as tsph
+from tsph_core.bands import asdict, bands_of_result, table
+from tsph_core.plot import plot_field
+
+ROOT = Path(__file__).parents[1]
+
+
+def case_for(name, n, gamma):
+    data = tsph.load_case(ROOT / "examples" / f"soil_{name}.toml").model_dump(by_alias=True)
+    if name == "half":
+        data["geometry"].update(nx=n, ny=2 * n - 1)
+    data["material"]["gamma"] = gamma
+    data["output"]["field_interval"] = 0.05
+    return tsph.Case.model_validate(data)
+
+
+def wall_time(tree):
+    from datetime import datetime
+
+    t0, t1 = (datetime.fromisoformat(tree.attrs[k]) for k in ("start_time", "end_time"))
+    return (t1 - t0).total_seconds()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "paper"))
+    ap.add_argument("--max-n", type=int, default=81)
+    a = ap.parse_args()
+    out = Path(a.results)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [("full", 41, 20.0)] + [("half", n, g) for g in (20.0, 2.0) for n in (21, 41, 81)
+                                   if n <= a.max_n]
+    rows = []
+    for name, n, gamma in runs:
+        path = out / f"soil_{name}_{n}_g{gamma:g}.nc"
+        if not path.exists():
+            tsph.Simulation(case_for(name, n, gamma)).run(path)
+        tree = tsph.open_result(path)
+        wall = wall_time(tree)  # from the file's start and end stamps (1 s resolution)
+        bands = bands_of_result(path)
+        h = tree["history"].ds
+        balance = float((h.kinetic_energy + h.strain_energy + h.vp_dissipation)[-1]
+                        / h.external_work[-1])
+        spacing = (0.5 if name == "half" else 1.0) / (n - 1)
+        print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, spacing {spacing:.4g} m, "
+              f"wall {wall:.0f} s, energy balance {balance:.3f}")
+        print(table(bands))
+        rows.append({"case": name, "nx": n, "gamma": gamma, "spacing": spacing, "wall_s": wall,
+                     "energy_balance": balance, "bands": [asdict(b) for b in bands],
+                     "particles": int(tree["fields"].sizes["particle"])})
+    (ROOT / "benchmarks" / "results" / "paper.json").write_text(json.dumps(rows, indent=1))
+    figs = ROOT / "docs" / "figures"
+    figs.mkdir(exist_ok=True)
+    plot_field(out / "soil_full_41_g20.nc", "ebar_vp", figs / "soil_full_ebar_vp.png")
+    plot_field(out / "soil_half_21_g20.nc", "ebar_vp", figs / "soil_half_ebar_vp.png", mirror=True)
+    plot_field(out / "soil_half_21_g20.nc", "ebar_vp", figs / "soil_half_deformed.png",
+               mirror=True, deformed=1.0)
+
+
+if __name__ == "__main__":
+    main()
