@@ -251,7 +251,7 @@ def test_mild_source_reduces_to_the_plain_two_step_update():
     s1 = s0 + dt * (strain_rate(g2[:, :2]) - sc.vr.interpolate(ep2)) @ D.T
     sim.boundary.impose(dt, np.zeros_like(sim.real.velocity), s1)
     np.testing.assert_allclose(sim.real.stress, s1, rtol=1e-12, atol=1e-6)
-    np.testing.assert_allclose(sim.real.state, q0 + dt * sc.vr.interpolate(qd2), rtol=1e-12)
+    np.testing.assert_allclose(sim.real.state, q0 + dt * sc.vr.interpolate_positive(qd2), rtol=1e-12)
     expected = PerzynaVonMises.active(prm, s_half, q_half).mean()
     assert 0.5 < expected < 1 and sim.active_fraction == expected
 

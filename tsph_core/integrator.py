@@ -133,7 +133,7 @@ class TaylorIntegrator:
         interpolated state (seed eq. 12), sub-cycled where lambda tau > 1."""
         m, prm, D = self.model, self.parameters, self.elastic
         q_half = q_interp.copy()
-        act = np.flatnonzero(source.active(m, prm, s_interp[:], q_interp))
+        act = np.flatnonzero(source.active(m, prm, s_interp, q_interp))
         if act.size:
             r, qd, _ = source.relaxation(m, prm, D, s_interp[act], q_interp[act])
             s_half[act] -= tau * r
@@ -150,9 +150,10 @@ class TaylorIntegrator:
 
     def _correct_source(self, stress, state, rate, s_start, q_start, s_half, q_half, dt):
         """Step 2 with the source: the source at t^{n+1/2} (virtual) interpolated
-        to the real particles (seed eq. 13), except where a neighbouring virtual
-        particle is stiff (lambda dt > 1): there the local ODE is sub-cycled
-        with the explicit midpoint rule from the real particle's own state."""
+        to the real particles (seed eq. 13; state rates with the non-negative
+        Shepard weights), except where a neighbouring virtual particle is stiff
+        (lambda dt > 1): there the local ODE is sub-cycled with the explicit
+        midpoint rule from the real particle's own state."""
         sc, m, prm, D = self.scene, self.model, self.parameters, self.elastic
         nv, ns = s_half.shape
         act = np.flatnonzero(source.active(m, prm, s_half, q_half))
@@ -165,7 +166,10 @@ class TaylorIntegrator:
             lam_v[act] = source.stiffness(m, prm, D, s_half[act], q_half[act], rate=r_v[act])
         s_old, q_old = stress.copy(), state.copy()
         stress += dt * (rate @ D.T - sc.vr.interpolate(r_v))
-        state += dt * sc.vr.interpolate(qd_v)
+        # state increments go to the real particles with non-negative weights,
+        # so that a monotone state variable (ebar_vp) stays monotone even at a
+        # boundary, where the corrected weights extrapolate
+        state += dt * sc.vr.interpolate_positive(qd_v)
         lam_r = csr_max(sc.vr.indptr, sc.vr.indices, lam_v)
         limit = self.numerics.source_substep_limit
         stiff = np.flatnonzero(lam_r * dt > limit)

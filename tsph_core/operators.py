@@ -47,6 +47,8 @@ class Operator:
     interp: np.ndarray
     grad: np.ndarray
     n_source: int
+    #: Shepard weights V_J W_J / sum V W: non-negative, exact for constants only
+    positive: np.ndarray | None = None
 
     @property
     def n_target(self) -> int:
@@ -59,6 +61,12 @@ class Operator:
     def interpolate(self, f: np.ndarray) -> np.ndarray:
         """Interpolated values at the targets; ``f`` has shape (n_source, ncomp)."""
         return csr_interpolate(self.indptr, self.indices, self.interp, f)
+
+    def interpolate_positive(self, f: np.ndarray) -> np.ndarray:
+        """Shepard interpolation: a convex combination of the neighbours'
+        values, so it keeps non-negative data non-negative and bounded by its
+        neighbours (used for the increments of state variables)."""
+        return csr_interpolate(self.indptr, self.indices, self.positive, f)
 
     def gradient(self, f: np.ndarray) -> np.ndarray:
         """Gradients at the targets, shape (n_target, ncomp, dim)."""
@@ -119,6 +127,7 @@ def build_operator(
         interp=np.ascontiguousarray(coeff[:, 0]),
         grad=np.ascontiguousarray(coeff[:, 1:] / h),
         n_source=len(sources),
+        positive=w / moments[rows, 0, 0],
     )
 
 

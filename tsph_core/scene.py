@@ -139,4 +139,4 @@ def probe_operator(scene: Scene, points: np.ndarray) -> Operator:
         if d[j] < 1e-9 * scene.spacing:
             sl = slice(op.indptr[i], op.indptr[i + 1])
             interp[sl] = (op.indices[sl] == j).astype(float)
-    return Operator(op.indptr, op.indices, interp, op.grad, op.n_source)
+    return Operator(op.indptr, op.indices, interp, op.grad, op.n_source, op.positive)

@@ -154,12 +154,14 @@ class Simulation:
         for name, field, limit, labels in (
             ("velocity", r.velocity, self._limits[0], "xy"),
             ("stress", r.stress, self._limits[1], ("xx", "yy", "xy")),
+            ("state", r.state, np.inf, [sv.name for sv in self.model.state]),
         ):
             bad = ~(np.abs(field) <= limit)  # catches NaN as well
             if bad.any():
                 i, c = np.argwhere(bad)[0]
-                raise NumericalFailure(self.step_count, self.time, int(i),
-                                       f"{name}_{labels[c]}", float(field[i, c]))
+                label = labels[c] if name == "state" else f"{name}_{labels[c]}"
+                raise NumericalFailure(self.step_count, self.time, int(i), label,
+                                       float(field[i, c]))
 
     def advance(self, callback=None) -> None:
         """Step to ``time.end`` without recording; ``callback(sim)`` after each step."""

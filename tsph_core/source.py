@@ -58,28 +58,45 @@ def active(model, parameters, stress, state) -> np.ndarray:
 def stiffness(model, parameters, elastic, stress, state, rate=None) -> np.ndarray:
     r"""Estimate of the largest relaxation rate lambda [1/s] at each particle.
 
-    The spectral radius of the forward-difference Jacobian
-    ``d(D eps_dot_vp)/d sigma`` (one extra source evaluation per stress
-    component; increments 1e-7 of the stress scale).  Zero where the source
-    vanishes.
+    The spectral radius of the forward-difference Jacobian of the local ODE
+    right-hand side ``(-D eps_dot_vp, q_dot)`` with respect to
+    ``(sigma, q)`` (one extra source evaluation per component; increments
+    1e-7 of each component's scale), so that a fast state evolution (e.g.
+    Cam-Clay softening of pc) counts as stiffness too.  Zero where the
+    source vanishes.
     """
-    r = relaxation(model, parameters, elastic, stress, state)[0] if rate is None else rate
+    if rate is None:
+        r, qd, _ = relaxation(model, parameters, elastic, stress, state)
+    else:
+        r, qd = rate, None
     lam = np.zeros(stress.shape[0])
     ok = np.flatnonzero(np.any(r != 0.0, axis=1))
-    if ok.size:
-        s, q, r0 = stress[ok], state[ok], r[ok]
-        ns = s.shape[1]
-        delta = 1e-7 * (np.abs(s).max(axis=1) + np.abs(elastic).max() * 1e-6)
-        jac = np.empty((ok.size, ns, ns))
-        with np.errstate(over="ignore", invalid="ignore"):
-            for c in range(ns):
-                sp = s.copy()
+    if not ok.size:
+        return lam
+    s, q = stress[ok], state[ok]
+    if qd is None:
+        _, qd_ok, _ = relaxation(model, parameters, elastic, s, q)
+    else:
+        qd_ok = qd[ok]
+    f0 = np.concatenate([-r[ok], qd_ok], axis=1)
+    ns, k = s.shape[1], s.shape[1] + q.shape[1]
+    sscale = np.abs(s).max(axis=1) + np.abs(elastic).max() * 1e-6
+    jac = np.empty((ok.size, k, k))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for c in range(k):
+            sp, qp = s.copy(), q.copy()
+            if c < ns:
+                delta = 1e-7 * sscale
                 sp[:, c] += delta
-                jac[:, :, c] = (relaxation(model, parameters, elastic, sp, q)[0] - r0) / delta[:, None]
-        finite = np.isfinite(jac).all(axis=(1, 2))
-        lam[ok[~finite]] = np.inf
-        if finite.any():
-            lam[ok[finite]] = np.abs(np.linalg.eigvals(jac[finite])).max(axis=1)
+            else:
+                delta = 1e-7 * (np.abs(q[:, c - ns]) + 1e-7)
+                qp[:, c - ns] += delta
+            r1, q1, _ = relaxation(model, parameters, elastic, sp, qp)
+            jac[:, :, c] = (np.concatenate([-r1, q1], axis=1) - f0) / delta[:, None]
+    finite = np.isfinite(jac).all(axis=(1, 2))
+    lam[ok[~finite]] = np.inf
+    if finite.any():
+        lam[ok[finite]] = np.abs(np.linalg.eigvals(jac[finite])).max(axis=1)
     return lam
 
 
