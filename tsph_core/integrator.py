@@ -61,6 +61,8 @@ class Numerics:
     filter_strength: float = 0.3
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
+    #: order of the filter's dissipation: 4 (default) or 6, 8, ... (studies only)
+    filter_order: int = 4
 
 
 class TaylorIntegrator:
@@ -122,7 +124,8 @@ class TaylorIntegrator:
                                  s_half, state_half, dt)
         if self.numerics.filter_strength:
             u = np.concatenate([velocity, stress], axis=1)
-            u -= fourth_order_filter(sc, u, self.numerics.filter_strength)
+            u -= fourth_order_filter(sc, u, self.numerics.filter_strength,
+                                     self.numerics.filter_order)
             velocity[:] = u[:, :dim]
             stress[:] = u[:, dim:]
         self.boundary.impose(t + dt, velocity, stress)
@@ -181,7 +184,7 @@ class TaylorIntegrator:
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
 
 
-def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float) -> np.ndarray:
+def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float, order: int = 4) -> np.ndarray:
     r"""Correction of the fourth-order filter: returns ``eps (P d - d)``, ``d = P u - u``.
 
     ``P = N_vr N_rv`` is the round trip real -> virtual -> real.  ``I - P``
@@ -190,16 +193,14 @@ def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float) -> np.ndar
     interior and acts like ``h^4 d^4/dx^4``: a fourth-order dissipation that
     leaves second-order accuracy intact.  The checkerboard, invisible to
     ``N_rv`` in the interior, is an eigenvector of ``I - P`` with eigenvalue 1
-    and is damped by the factor ``1 - eps`` per step.
+    and is damped by the factor ``1 - eps`` per step.  ``order = 2k`` applies
+    ``eps (I - P)^k`` instead (``k >= 2``), for studies of the filter.
     """
     def roundtrip(f):
         return scene.vr.interpolate(scene.rv.interpolate(f))
 
     d = roundtrip(u) - u
     d = roundtrip(d) - d
-    for _ in range(FILTER_ORDER // 2 - 2):
+    for _ in range(order // 2 - 2):
         d = d - roundtrip(d)
     return strength * d
-
-
-FILTER_ORDER = 4
