@@ -93,3 +93,15 @@ def test_full_sample_forms_four_symmetric_bands_from_the_corners():
         assert abs(left.start_x - (1.0 - right.start_x)) <= h
         assert abs(left.start_y - right.start_y) <= h
         assert abs(left.inclination_deg - right.inclination_deg) < 1.0
+
+
+@pytest.mark.stress
+def test_full_sample_at_full_resolution(tmp_path):
+    """The main job itself (41 x 81); the default suite runs it at 21 x 41."""
+    case = tsph.load_case(ROOT / "examples" / "soil_full.toml")
+    sim = tsph.Simulation(case)
+    tree = sim.run(tmp_path / "full.nc")
+    h = tree["history"].ds
+    assert float(((h.kinetic_energy + h.strain_energy + h.vp_dissipation) / h.external_work)[-1]) > 0.95
+    f = tree["fields"].ds.isel(time=-1)
+    assert len(find_bands(f.x.values, f.y.values, f.ebar_vp.values)) == 4

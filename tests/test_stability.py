@@ -84,3 +84,14 @@ def test_checkerboard_is_a_neutral_mode_without_the_filter():
     assert interior.sum() >= 9
     sim.step(1)
     np.testing.assert_allclose(sim.real.velocity[interior, 0], 1e-3 * cb[interior], rtol=1e-12)
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+def test_energy_does_not_grow_in_200000_steps(bset, rng):
+    """The long form of the 20,000-step test above (run with -m stress)."""
+    sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), cfl=LARGEST_CFL))
+    _random_start(sim, rng)
+    e0 = total(sim)
+    sim.step(200_000)
+    assert total(sim) <= e0 * (1 + 1e-10)
