@@ -105,7 +105,7 @@ class TaylorIntegrator:
         v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
         rate = strain_rate(g[:, :dim])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
-        state_half = state_v = None
+        state_half = None
         if self.model is not None:
             state_v = sc.rv.interpolate(state)
             s_half, state_half = self._predict_source(
@@ -120,8 +120,7 @@ class TaylorIntegrator:
         if self.model is None:
             stress += dt * rate @ self.elastic.T
         else:
-            self._correct_source(stress, state, rate, u_v[:, dim:], state_v,
-                                 s_half, state_half, dt)
+            self._correct_source(stress, state, rate, s_half, state_half, dt)
         if self.numerics.filter_strength:
             u = np.concatenate([velocity, stress], axis=1)
             u -= fourth_order_filter(sc, u, self.numerics.filter_strength,
@@ -133,7 +132,8 @@ class TaylorIntegrator:
     # -- the viscoplastic source (tsph_core/source.py) ------------------------
     def _predict_source(self, s_interp, q_interp, rate, s_half, tau):
         """Step 1 with the source: forward Euler over tau = dt/2 from the
-        interpolated state (seed eq. 12), sub-cycled where lambda tau > 1."""
+        interpolated state (seed eq. 12), sub-cycled where lambda tau exceeds
+        the substep limit z (``source_substep_limit``, default 1)."""
         m, prm, D = self.model, self.parameters, self.elastic
         q_half = q_interp.copy()
         act = np.flatnonzero(source.active(m, prm, s_interp, q_interp))
@@ -151,11 +151,11 @@ class TaylorIntegrator:
                     source.substeps(lam[stiff], tau, limit), method="euler")
         return s_half, q_half
 
-    def _correct_source(self, stress, state, rate, s_start, q_start, s_half, q_half, dt):
+    def _correct_source(self, stress, state, rate, s_half, q_half, dt):
         """Step 2 with the source: the source at t^{n+1/2} (virtual) interpolated
         to the real particles (seed eq. 13; state rates with the non-negative
         Shepard weights), except where a neighbouring virtual particle is stiff
-        (lambda dt > 1): there the local ODE is sub-cycled with the explicit
+        (lambda dt > z): there the local ODE is sub-cycled with the explicit
         midpoint rule from the real particle's own state."""
         sc, m, prm, D = self.scene, self.model, self.parameters, self.elastic
         nv, ns = s_half.shape
