@@ -146,7 +146,7 @@ class TaylorIntegrator:
             stiff = lam * tau > limit
             if stiff.any():
                 i = act[stiff]
-                s_half[i], q_half[i], _ = source.subcycle(
+                s_half[i], q_half[i] = source.subcycle(
                     m, prm, D, s_interp[i], q_interp[i], rate[i], tau,
                     source.substeps(lam[stiff], tau, limit), method="euler")
         return s_half, q_half
@@ -178,7 +178,7 @@ class TaylorIntegrator:
         stiff = np.flatnonzero(lam_r * dt > limit)
         if stiff.size:
             own = source.stiffness(m, prm, D, s_old[stiff], q_old[stiff])
-            stress[stiff], state[stiff], _ = source.subcycle(
+            stress[stiff], state[stiff] = source.subcycle(
                 m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
                 source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))

@@ -75,7 +75,7 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
             lam = np.maximum(source.stiffness(cls, prm, elastic, stress, state),
                              source.stiffness(cls, prm, elastic, trial, state))
             m = source.substeps(lam, tau, substep_limit)
-            stress, state, _ = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m)
+            stress, state = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m)
         else:
             m = np.ones(1, dtype=np.int64)
             stress = stress + dt * rate @ elastic.T

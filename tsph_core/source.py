@@ -116,9 +116,9 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
     ``m``: one vectorised source call per stage costs about the same for
     one particle as for many, and the particles that need fewer substeps
     gain accuracy.  Particles with ``m[i] == 0`` use :func:`backward_euler`.
-    Returns ``(stress, state, work)``, ``work`` from :func:`source_work`.
+    Returns the new ``(stress, state)``; the caller forms the viscoplastic
+    work of the whole update with :func:`source_work`.
     """
-    s0 = stress
     stress = stress.copy()
     state = state.copy()
     elastic_rate = strain_rate @ elastic.T
@@ -154,7 +154,7 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
             s[bad], q[bad] = backward_euler(model, parameters, elastic, stress[idx[bad]],
                                             state[idx[bad]], de[bad], tau)
         stress[idx], state[idx] = s, q
-    return stress, state, source_work(elastic, s0, stress, strain_rate, tau)
+    return stress, state
 
 
 def source_work(elastic, stress_old, stress_new, strain_rate, tau):
