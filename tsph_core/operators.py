@@ -72,16 +72,6 @@ class Operator:
         """Gradients at the targets, shape (n_target, ncomp, dim)."""
         return csr_gradient(self.indptr, self.indices, self.grad, f)
 
-    def dense(self) -> tuple[np.ndarray, np.ndarray]:
-        """Dense (interp, grad) matrices; for tests and small stability studies."""
-        rows = np.repeat(np.arange(self.n_target), np.diff(self.indptr))
-        n = np.zeros((self.n_target, self.n_source))
-        g = np.zeros((self.dim, self.n_target, self.n_source))
-        n[rows, self.indices] = self.interp
-        for d in range(self.dim):
-            g[d, rows, self.indices] = self.grad[:, d]
-        return n, g
-
 
 def build_operator(
     targets: np.ndarray,

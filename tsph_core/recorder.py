@@ -18,7 +18,6 @@ is killed leaves every block written before the kill.
 """
 from __future__ import annotations
 
-import json
 import os
 import time as _time
 from contextlib import contextmanager
@@ -222,9 +221,3 @@ class Recorder:
 def open_result(path) -> xr.DataTree:
     """Open a result file as an ``xarray.DataTree`` (groups fields, probes, history)."""
     return xr.open_datatree(path, engine="netcdf4")
-
-
-def case_of(tree_or_path) -> dict:
-    """The validated case stored in a result file, as a dict."""
-    tree = open_result(tree_or_path) if not isinstance(tree_or_path, xr.DataTree) else tree_or_path
-    return json.loads(tree.attrs["case"])
