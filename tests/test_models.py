@@ -218,12 +218,13 @@ def test_cam_clay_tension_cut_off():
 
 
 def test_mild_source_reduces_to_the_plain_two_step_update():
-    """With a mild source every particle takes the plain update of seed eqs. 12-13."""
+    """With a mild source and the "taylor" coupling every particle takes the
+    plain update of seed eqs. 12-13."""
     case = tsph.Case(
         geometry={"kind": "rectangle", "width": 0.2, "height": 0.2, "nx": 9, "ny": 9},
         material={"model": "perzyna_von_mises", **{**VM, "gamma": 1e-3}},
         time={"end": 1e-3}, initial={"stress": {"xx": -1.2e5}},
-        numerics={"filter_strength": 0.0},
+        numerics={"filter_strength": 0.0, "source_coupling": "taylor"},
     )
     sim = tsph.Simulation(case)
     calls = []

@@ -29,7 +29,8 @@ def test_elastic_soil_sample_is_bounded_and_does_no_source_work(monkeypatch):
     assert sim.energy()["external_work"] > 0
 
 
-def test_a_model_with_a_source_is_called():
+@pytest.mark.parametrize("coupling", ["split", "taylor"])
+def test_a_model_with_a_source_is_called(coupling):
     """Control: the same machinery does call a declared source."""
     calls = []
 
@@ -42,7 +43,14 @@ def test_a_model_with_a_source_is_called():
             return np.zeros_like(stress), np.zeros_like(state)
 
     case = tsph.load_case(EXAMPLE)
+    case.numerics.source_coupling = coupling
     sim = tsph.Simulation(case)
     sim.integrator.model = Counting
     sim.step(3)
-    assert len(calls) == 6  # twice per step: at t^n (step 1) and t^{n+1/2} (step 2)
+    if coupling == "taylor":
+        # twice per step, at the virtual particles: t^n (step 1) and t^{n+1/2} (step 2)
+        assert calls == [(800, 3)] * 6
+    else:
+        # two relaxations of the real particles per step, each one stiffness
+        # estimate (zero source: no Jacobian) and one midpoint substep (2 calls)
+        assert calls == [(861, 3)] * 18

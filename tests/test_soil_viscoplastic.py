@@ -32,15 +32,18 @@ def test_runs_at_the_default_wave_cfl_without_blow_up(half_sample):
 
 
 def test_energy_balance(half_sample):
-    """(kinetic + strain + viscoplastic dissipation) / external work.
-
-    Measured 0.925 at 0.1 s (docs/numerics.md): the [models] target of 0.95
-    is not met yet; this guards what is achieved."""
+    """[models] acceptance 5: (kinetic + strain + viscoplastic dissipation) is
+    within 5 % of the external work at 0.1 s, each computed independently
+    (quadratures over the real particles, the sum of the source updates'
+    work, the boundary power integrated in time)."""
     _, tree = half_sample
     h = tree["history"].ds
     balance = (h.kinetic_energy + h.strain_energy + h.vp_dissipation) / h.external_work
-    assert 0.90 < float(balance[-1]) <= 1.0
+    assert 0.95 <= float(balance[-1]) <= 1.0
+    # the balance is not closed by dissipation alone: most of the work is
+    # dissipated, and every source update removes energy
     assert float(h.vp_dissipation[-1]) > 0.5 * float(h.external_work[-1])
+    assert np.all(np.diff(h.vp_dissipation.values) >= 0)
 
 
 def test_history_reports_the_active_fraction(half_sample):

@@ -132,8 +132,10 @@ class Numerics(_Strict):
         description="smoothing length h = h_factor * spacing [-]; support is 2h",
     )
     filter_strength: float = Field(
-        default=0.3, ge=0.0, le=1.0,
-        description="strength eps of the fourth-order filter applied each step [-]",
+        default=0.2, ge=0.0, le=1.0,
+        description="strength of the fourth-order filter per unit Courant number: each "
+        "step applies eps = filter_strength * c dt / spacing, so that its dissipation per "
+        "unit time does not depend on dt [-]",
     )
     boundary_closure: bool = Field(
         default=True,
@@ -144,6 +146,12 @@ class Numerics(_Strict):
         default=1.0, gt=0, le=1.5,
         description="largest lambda*h of one explicit source substep, lambda the local "
         "relaxation rate; particles with lambda*dt above it are sub-cycled [-]",
+    )
+    source_coupling: Literal["split", "taylor"] = Field(
+        default="split",
+        description="how the viscoplastic source enters the step: 'split' (Strang "
+        "splitting: pointwise relaxation of the real particles for dt/2 before and after "
+        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13)",
     )
 
 

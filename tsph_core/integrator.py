@@ -17,6 +17,19 @@ Step 2, virtual particles at t^{n+1/2} -> real particles at t^{n+1}
 followed by the stabilising filter (:func:`fourth_order_filter`) and the
 strong imposition of the boundary values at t^{n+1}.  See docs/numerics.md
 for why the filter is there and what it costs.
+
+Two couplings of the viscoplastic source ``S`` (``[numerics] source_coupling``):
+
+* ``"split"`` (default): Strang splitting.  The two steps above run with
+  ``S = 0`` (the linear elastic update), between two pointwise relaxations
+  of the real particles over dt/2 at frozen total strain,
+  ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
+  (:func:`tsph_core.source.relax`).  Second order in dt; every step is the
+  stable linear update plus relaxations that can only remove strain energy,
+  and the energy they remove is exactly the viscoplastic dissipation.
+* ``"taylor"``: ``S`` inside the Taylor steps as written above (seed eqs.
+  12-13), sub-cycled where it is stiff.  For a mild source this is exactly
+  the seed's scheme.
 """
 from __future__ import annotations
 
@@ -58,9 +71,13 @@ def stress_divergence(grad_s: np.ndarray) -> np.ndarray:
 class Numerics:
     """Stabilisation settings (see docs/numerics.md)."""
 
-    filter_strength: float = 0.3
+    #: filter strength eps applied in each step (the case file's
+    #: ``filter_strength`` times the Courant number)
+    filter_eps: float = 0.1
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
+    #: "split" (Strang splitting, default) or "taylor" (the seed's in-step source)
+    source_coupling: str = "split"
     #: order of the filter's dissipation: 4 (default) or 6, 8, ... (studies only)
     filter_order: int = 4
 
@@ -97,6 +114,39 @@ class TaylorIntegrator:
 
     def step(self, t, dt, velocity, stress, state):
         """Advance in place from t to t + dt."""
+        if self.model is not None and self.numerics.source_coupling == "split":
+            self._split_step(t, dt, velocity, stress, state)
+        else:
+            self._taylor_step(t, dt, velocity, stress, state, self.model)
+
+    def _split_step(self, t, dt, velocity, stress, state):
+        """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""
+        first = self._relax(stress, state, 0.5 * dt)
+        self._taylor_step(t, dt, velocity, stress, state, None)
+        second = self._relax(stress, state, 0.5 * dt)
+        # the relaxation moves prescribed stress components (sigma.n on a
+        # traction side) off their values: impose them again
+        self.boundary.impose(t + dt, velocity, stress)
+        self.dissipated = first + second
+
+    def _relax(self, stress, state, tau):
+        """Relax the active real particles over tau at frozen strain; returns
+        the energy dissipated (``sum V sigma_mid : Delta eps_vp``, exactly the
+        strain energy removed)."""
+        m, prm, D = self.model, self.parameters, self.elastic
+        act = np.flatnonzero(source.active(m, prm, stress, state))
+        self.active_fraction = act.size / stress.shape[0]
+        if not act.size:
+            return 0.0
+        s0 = stress[act]
+        stress[act], state[act] = source.relax(
+            m, prm, D, s0, state[act], tau, self.numerics.source_substep_limit)
+        work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
+        return float(np.sum(self.scene.real.volume[act] * work))
+
+    def _taylor_step(self, t, dt, velocity, stress, state, model):
+        """The two steps of seed eqs. 10-13, with the source inside them
+        unless ``model`` is None."""
         sc, dim = self.scene, self.dim
         u = np.concatenate([velocity, stress], axis=1)
         # step 1: real (t^n) -> virtual (t^{n+1/2}); seed eqs. 10, 12
@@ -106,7 +156,7 @@ class TaylorIntegrator:
         rate = strain_rate(g[:, :dim])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
-        if self.model is not None:
+        if model is not None:
             state_v = sc.rv.interpolate(state)
             s_half, state_half = self._predict_source(
                 u_v[:, dim:], state_v, rate, s_half, 0.5 * dt)
@@ -117,13 +167,13 @@ class TaylorIntegrator:
             self.boundary.closed_gradient(t + 0.5 * dt, u_half, g)
         rate = strain_rate(g[:, :dim])
         velocity += (dt / self.density) * stress_divergence(g[:, dim:])
-        if self.model is None:
+        if model is None:
             stress += dt * rate @ self.elastic.T
         else:
             self._correct_source(stress, state, rate, s_half, state_half, dt)
-        if self.numerics.filter_strength:
+        if self.numerics.filter_eps:
             u = np.concatenate([velocity, stress], axis=1)
-            u -= fourth_order_filter(sc, u, self.numerics.filter_strength,
+            u -= fourth_order_filter(sc, u, self.numerics.filter_eps,
                                      self.numerics.filter_order)
             velocity[:] = u[:, :dim]
             stress[:] = u[:, dim:]

@@ -84,10 +84,21 @@ class Simulation:
                 for comp, load in getattr(b, kind).items():
                     side[kind][comp] = build_load(load)
         self.boundary = compile_boundary(self.scene, specs)
+        self.wave_speed = wave_speed(p.E, p.nu, p.density, dim)
+        t = case.time
+        dt = t.dt if t.dt is not None else t.cfl * self.scene.spacing / self.wave_speed
+        #: number of steps to reach time.end exactly with a uniform dt <= the requested one
+        self.n_steps = max(1, math.ceil(t.end / dt - 1e-9))
+        self.dt = t.end / self.n_steps
+        #: Courant number of the step actually taken, c dt / spacing
+        self.courant = self.wave_speed * self.dt / self.scene.spacing
         self.integrator = TaylorIntegrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
-            Numerics(num.filter_strength, num.boundary_closure, num.source_substep_limit),
+            Numerics(filter_eps=min(num.filter_strength * self.courant, 1.0),
+                     boundary_closure=num.boundary_closure,
+                     source_substep_limit=num.source_substep_limit,
+                     source_coupling=num.source_coupling),
         )
         n = self.scene.real.n
         s0 = case.initial.stress
@@ -109,12 +120,6 @@ class Simulation:
         # |v| above 100 wave speeds or |sigma| above 100 E is no longer small-strain
         # dynamics: treat it as a blow-up, as for a non-finite value
         self._limits = (100.0 * wave_speed(p.E, p.nu, p.density, dim), 100.0 * p.E)
-        self.wave_speed = wave_speed(p.E, p.nu, p.density, dim)
-        t = case.time
-        dt = t.dt if t.dt is not None else t.cfl * self.scene.spacing / self.wave_speed
-        #: number of steps to reach time.end exactly with a uniform dt <= the requested one
-        self.n_steps = max(1, math.ceil(t.end / dt - 1e-9))
-        self.dt = t.end / self.n_steps
         self.time = 0.0
         self.step_count = 0
         self.external_work = 0.0

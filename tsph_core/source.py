@@ -23,10 +23,14 @@ the stability regions of both (2 for each).  Where ``lambda tau`` exceeds
 IMPLICIT_ABOVE, or explicit substeps diverge because the stiffness rose
 within the step, the particle is integrated by backward Euler instead.
 
-The integrator uses the plain two-step update (seed eqs. 10-13) for every
-particle with ``lambda dt <= z`` and sub-cycles only the others, so a mild
-source gives exactly the plain scheme.  Cost is proportional to the
-stiffness: ``m`` substeps cost ``2m`` source evaluations per particle.
+The integrator couples the source in one of two ways (see
+:mod:`tsph_core.integrator`): by default (``"split"``) it relaxes the real
+particles at frozen strain with :func:`relax` for dt/2 before and after the
+elastic two-step update (Strang splitting); with ``"taylor"`` it uses the
+plain two-step update (seed eqs. 10-13) for every particle with
+``lambda dt <= z`` and sub-cycles only the others, so a mild source gives
+exactly the seed's scheme.  Cost is proportional to the stiffness: ``m``
+substeps cost ``2m`` source evaluations per particle.
 """
 from __future__ import annotations
 
@@ -155,6 +159,22 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
                                             state[idx[bad]], de[bad], tau)
         stress[idx], state[idx] = s, q
     return stress, state
+
+
+def relax(model, parameters, elastic, stress, state, tau, limit=SUBSTEP_LIMIT):
+    r"""Viscoplastic relaxation at frozen total strain over ``tau``.
+
+    Integrates ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
+    with :func:`subcycle` (explicit midpoint, ``ceil(lambda tau / z)``
+    substeps; backward Euler where ``lambda tau > IMPLICIT_ABOVE``).  This is
+    the source half of the Strang splitting in the integrator.  Along the
+    exact solution the strain energy falls at the dissipation rate,
+    ``d/dt (1/2 sigma : D^-1 sigma) = -sigma : eps_dot_vp <= 0``.
+    Returns the new ``(stress, state)``.
+    """
+    lam = stiffness(model, parameters, elastic, stress, state)
+    return subcycle(model, parameters, elastic, stress, state, np.zeros_like(stress),
+                    tau, substeps(lam, tau, limit), method="midpoint")
 
 
 def source_work(elastic, stress_old, stress_new, strain_rate, tau):

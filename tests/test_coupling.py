@@ -1,0 +1,79 @@
+"""The source coupling of the integrator (both ``source_coupling`` options) on
+a homogeneous deformation: a viscoplastic patch test.
+
+A block with v = (a x, b y) prescribed on its sides (normal velocity, zero
+shear traction) and as initial data has the exact solution v = (a x, b y)
+for all t, with a uniform stress that obeys the material-point ODE under the
+constant strain rate (a, b, 0).  The corrected operators are exact for
+linear fields and the filter annihilates them, so the discrete solution is
+uniform to round-off and its error is the coupling's time error alone;
+it is compared with the independent tensor-form Radau reference.
+"""
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+
+import reference_models as ref
+from test_models import CC, VM
+
+L, N = 0.2, 9
+
+
+def block(model, prm, rate, t_end, dt, coupling, stress0):
+    a, b = rate
+    case = tsph.Case(
+        geometry={"kind": "rectangle", "width": L, "height": L, "nx": N, "ny": N},
+        material={"model": model, **prm},
+        time={"end": t_end, "dt": dt},
+        boundary=[
+            {"side": "left", "velocity": {"x": 0.0}, "traction": {"y": 0.0}},
+            {"side": "bottom", "velocity": {"y": 0.0}, "traction": {"x": 0.0}},
+            {"side": "right", "velocity": {"x": a * L}, "traction": {"y": 0.0}},
+            {"side": "top", "velocity": {"y": b * L}, "traction": {"x": 0.0}},
+        ],
+        initial={"stress": dict(zip(("xx", "yy", "xy"), stress0))},
+        numerics={"source_coupling": coupling},
+    )
+    sim = tsph.Simulation(case)
+    sim.real.velocity[:] = sim.real.x * np.array([a, b])
+    sim.advance()
+    return sim
+
+
+def error(model, flow, prm, rate, t_end, dt, coupling, stress0):
+    """(relative stress error against Radau, relative spread over the particles)."""
+    sim = block(model, prm, rate, t_end, dt, coupling, stress0)
+    s = sim.real.stress
+    q0 = np.array([sv.initial_value(sim.parameters) for sv in sim.model.state])
+    s_ref, _ = ref.reference(flow, prm, (*rate, 0.0), t_end, np.asarray(stress0, float), q0,
+                             np.array([0.0, t_end]))
+    scale = np.abs(s_ref[-1]).max()
+    assert sim.real.state[:, -1].max() > 0, "the path must yield"
+    return np.abs(s.mean(0) - s_ref[-1]).max() / scale, np.abs(s - s.mean(0)).max() / scale
+
+
+@pytest.mark.parametrize("coupling", ["split", "taylor"])
+def test_mild_source_second_order_in_dt(coupling):
+    """Von Mises with softening, lambda dt ~ 0.1: both couplings converge at order 2."""
+    prm = {**VM, "gamma": 1.0}
+    errs = []
+    for dt in (6e-5, 3e-5):
+        e, spread = error("perzyna_von_mises", ref.von_mises_flow, prm, (-0.05, 0.015), 0.03,
+                          dt, coupling, (0.0, 0.0, 0.0))
+        assert spread < 1e-12  # homogeneous to round-off: no spatial error
+        errs.append(e)
+    order = np.log2(errs[0] / errs[1])
+    assert order > 1.9, errs
+    assert errs[0] < 3e-6
+
+
+@pytest.mark.parametrize("coupling", ["split", "taylor"])
+def test_seed_cam_clay_at_the_wave_step(coupling):
+    """The seed's Cam-Clay parameters at the wave step of the soil sample
+    (dt = 6e-5 s, cfl ~ 0.5 at 0.025 m; lambda dt ~ 3): stable and accurate
+    to 1e-4 on a dry-side, softening path."""
+    e, spread = error("perzyna_cam_clay", ref.cam_clay_flow, CC, (-0.5, -0.2), 0.02, 6e-5,
+                      coupling, (-1e5, -2e5, 0.0))
+    assert spread < 1e-12
+    assert e < 1e-4
