@@ -77,3 +77,33 @@ def test_seed_cam_clay_at_the_wave_step(coupling):
                       coupling, (-1e5, -2e5, 0.0))
     assert spread < 1e-12
     assert e < 1e-4
+
+
+def test_relaxation_holds_zero_prescribed_stress():
+    """At a free side (normal x) the split relaxation keeps sigma_xx = sigma_xy = 0
+    and relaxes sigma_yy with the uniaxial modulus E (the Schur complement
+    of the plane-stress stiffness), so no re-imposition is needed there."""
+    from tsph_core.integrator import held_stiffness
+    from tsph_core.model import elastic_matrix
+    E, nu = 8e7, 0.3
+    D = elastic_matrix(E, nu, 2)
+    reduced = held_stiffness(D, np.array([True, False, True]))
+    expected = np.zeros((3, 3))
+    expected[1, 1] = E
+    np.testing.assert_allclose(reduced, expected, rtol=1e-12, atol=1e-6)
+    np.testing.assert_array_equal(held_stiffness(D, np.zeros(3, bool)), D)
+    # a Cam-Clay particle on that side relaxes along sigma_yy only, and the
+    # energy it loses equals the work sigma : Delta eps_vp of the flow
+    from tsph_core import source
+    from tsph_core.registry import load
+    model = load("perzyna_cam_clay")
+    prm = model.Parameters(**CC)
+    s0 = np.array([[0.0, -6e5, 0.0]])
+    q0 = np.array([[CC["pc0"], 0.0]])
+    s1, q1 = source.relax(model, prm, reduced, s0, q0, 1e-3, limit=0.05)
+    assert s1[0, 0] == 0.0 and s1[0, 2] == 0.0
+    assert -6e5 < s1[0, 1] < -1e5  # relaxed towards the surface
+    eps_vp = -(s1 - s0)[0, 1] / E  # yy strain frozen: Delta eps_vp_yy = -Delta sigma_yy / E
+    work = 0.5 * (s0 + s1)[0, 1] * eps_vp
+    lost = 0.5 * (s0[0, 1] ** 2 - s1[0, 1] ** 2) / E
+    assert work > 0 and lost == pytest.approx(work, rel=1e-12)

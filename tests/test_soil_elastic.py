@@ -51,6 +51,8 @@ def test_a_model_with_a_source_is_called(coupling):
         # twice per step, at the virtual particles: t^n (step 1) and t^{n+1/2} (step 2)
         assert calls == [(800, 3)] * 6
     else:
-        # two relaxations of the real particles per step, each one stiffness
-        # estimate (zero source: no Jacobian) and one midpoint substep (2 calls)
-        assert calls == [(861, 3)] * 18
+        # two relaxations of the real particles per step (grouped by the stress
+        # components a side holds at zero), each one stiffness estimate (zero
+        # source: no Jacobian) and one midpoint substep (2 calls)
+        assert sum(rows for rows, _ in calls) == 3 * 2 * 3 * 861
+        assert all(cols == 3 for _, cols in calls)

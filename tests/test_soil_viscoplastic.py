@@ -108,3 +108,40 @@ def test_full_sample_at_full_resolution(tmp_path):
     assert float(((h.kinetic_energy + h.strain_energy + h.vp_dissipation) / h.external_work)[-1]) > 0.95
     f = tree["fields"].ds.isel(time=-1)
     assert len(find_bands(f.x.values, f.y.values, f.ebar_vp.values)) == 4
+
+
+# --- nonlinear stability beyond the seed's parameters --------------------------
+
+def _soil_variant(nx, gamma, n_exp, cfl):
+    data = tsph.load_case(ROOT / "examples" / "soil_half.toml").model_dump(by_alias=True)
+    data["material"].update(gamma=gamma, N=n_exp)
+    data["time"].update(cfl=cfl)
+    data["geometry"].update(nx=nx, ny=2 * nx - 1)
+    return tsph.Simulation(tsph.Case.model_validate(data))
+
+
+def _check_stable_and_balanced(sim):
+    dissipated = []
+    sim.advance(callback=lambda s: dissipated.append(s.vp_dissipation))
+    e = sim.energy()
+    balance = (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"]
+    assert sim.time == pytest.approx(0.1)
+    assert 0.95 <= balance <= 1.0, balance
+    assert np.all(np.diff(dissipated) >= 0)
+    assert sim.real.state[:, -1].max() > 0.3  # bands formed
+
+
+def test_stable_at_the_largest_cfl_coarse():
+    """Reduced form of the stress test below: 11 x 21 at cfl 0.9."""
+    _check_stable_and_balanced(_soil_variant(11, 20.0, 1.0, 0.9))
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("nx,gamma,n_exp,cfl", [
+    (21, 1e3, 1.0, 0.5),   # 50 x the seed's fluidity: backward Euler in the bands
+    (21, 20.0, 2.0, 0.5),  # Perzyna exponent N = 2
+    (21, 20.0, 1.0, 0.9),  # the largest documented cfl
+    (11, 1e4, 1.0, 0.5),   # 500 x the seed's fluidity (slow: Newton iterations)
+])
+def test_stiffer_sources_and_other_steps_stay_stable(nx, gamma, n_exp, cfl):
+    _check_stable_and_balanced(_soil_variant(nx, gamma, n_exp, cfl))

@@ -84,6 +84,15 @@ class BoundaryConditions:
         for vc in self.velocity:
             velocity[vc.indices, vc.component] = vc.value(t)
 
+    def zero_stress(self, t: float, shape: tuple[int, int]) -> np.ndarray:
+        """Mask ``(n_real, n_stress)`` of the stress components prescribed to be
+        zero at time t (free surfaces, symmetry planes)."""
+        mask = np.zeros(shape, dtype=bool)
+        for tc in self.traction:
+            if tc.value(t) == 0.0:
+                mask[tc.indices, tc.stress_index] = True
+        return mask
+
     def closed_gradient(self, t: float, u_virtual: np.ndarray, grad: np.ndarray) -> None:
         """Replace, in place, the step-2 gradients ``grad`` (n_real, ncomp, dim) of
         prescribed components at the boundary particles by the fit that also

@@ -24,7 +24,8 @@ Two couplings of the viscoplastic source ``S`` (``[numerics] source_coupling``):
   ``S = 0`` (the linear elastic update), between two pointwise relaxations
   of the real particles over dt/2 at frozen total strain,
   ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
-  (:func:`tsph_core.source.relax`).  Second order in dt; every step is the
+  (:func:`tsph_core.source.relax`), holding stress components prescribed to
+  be zero (:func:`held_stiffness`).  Second order in dt; every step is the
   stable linear update plus relaxations that can only remove strain energy,
   and the energy they remove is exactly the viscoplastic dissipation.
 * ``"taylor"``: ``S`` inside the Taylor steps as written above (seed eqs.
@@ -121,26 +122,35 @@ class TaylorIntegrator:
 
     def _split_step(self, t, dt, velocity, stress, state):
         """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""
-        first = self._relax(stress, state, 0.5 * dt)
+        first = self._relax(t, stress, state, 0.5 * dt)
         self._taylor_step(t, dt, velocity, stress, state, None)
-        second = self._relax(stress, state, 0.5 * dt)
-        # the relaxation moves prescribed stress components (sigma.n on a
-        # traction side) off their values: impose them again
+        second = self._relax(t + dt, stress, state, 0.5 * dt)
+        # a non-zero prescribed stress is not held by the relaxation: impose it again
         self.boundary.impose(t + dt, velocity, stress)
         self.dissipated = first + second
 
-    def _relax(self, stress, state, tau):
-        """Relax the active real particles over tau at frozen strain; returns
-        the energy dissipated (``sum V sigma_mid : Delta eps_vp``, exactly the
-        strain energy removed)."""
+    def _relax(self, t, stress, state, tau):
+        """Relax the active real particles over tau; returns the energy
+        dissipated, ``sum V sigma_mid : Delta eps_vp``.
+
+        Inside the body the total strain is frozen.  Where a stress component
+        is prescribed to be zero (a free surface, a symmetry plane) it is held
+        at zero and its strain is free instead: the particle relaxes with the
+        reduced stiffness of :func:`held_stiffness`.  Either way the
+        dissipation is exactly the strain energy the relaxation removes."""
         m, prm, D = self.model, self.parameters, self.elastic
         act = np.flatnonzero(source.active(m, prm, stress, state))
         self.active_fraction = act.size / stress.shape[0]
         if not act.size:
             return 0.0
         s0 = stress[act]
-        stress[act], state[act] = source.relax(
-            m, prm, D, s0, state[act], tau, self.numerics.source_substep_limit)
+        held = self.boundary.zero_stress(t, stress.shape)[act]
+        patterns, group = np.unique(held, axis=0, return_inverse=True)
+        for g, pattern in enumerate(patterns):
+            idx = act[group.ravel() == g]
+            stress[idx], state[idx] = source.relax(
+                m, prm, held_stiffness(D, pattern), stress[idx], state[idx], tau,
+                self.numerics.source_substep_limit)
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 
@@ -232,6 +242,28 @@ class TaylorIntegrator:
                 m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
                 source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
+
+
+def held_stiffness(elastic: np.ndarray, held: np.ndarray) -> np.ndarray:
+    r"""Stiffness for a relaxation that holds the stress components ``held`` fixed.
+
+    With the strain of the free components F frozen and that of the held
+    components P free, ``sigma_dot_P = 0`` gives
+    ``sigma_dot_F = -(D_FF - D_FP D_PP^-1 D_PF) eps_dot_vp_F`` (the Schur
+    complement; for a free side in plane stress, ``sigma_yy`` relaxes with
+    the uniaxial modulus E).  Returned embedded in the full size, with zero
+    rows and columns for P, so that ``sigma_dot = -D' eps_dot_vp``.
+    """
+    held = np.asarray(held, dtype=bool)
+    if not held.any():
+        return elastic
+    f, p = np.flatnonzero(~held), np.flatnonzero(held)
+    reduced = np.zeros_like(elastic)
+    if f.size:
+        dff = elastic[np.ix_(f, f)] - elastic[np.ix_(f, p)] @ np.linalg.solve(
+            elastic[np.ix_(p, p)], elastic[np.ix_(p, f)])
+        reduced[np.ix_(f, f)] = dff
+    return reduced
 
 
 def fourth_order_filter(scene: Scene, u: np.ndarray, strength: float, order: int = 4) -> np.ndarray:
