@@ -74,7 +74,7 @@ class Numerics:
 
     #: filter strength eps applied in each step (the case file's
     #: ``filter_strength`` times the Courant number)
-    filter_eps: float = 0.1
+    filter_eps: float = 0.05
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
     #: "split" (Strang splitting, default) or "taylor" (the seed's in-step source)
@@ -145,12 +145,14 @@ class TaylorIntegrator:
             return 0.0
         s0 = stress[act]
         held = self.boundary.zero_stress(t, stress.shape)[act]
-        patterns, group = np.unique(held, axis=0, return_inverse=True)
-        for g, pattern in enumerate(patterns):
-            idx = act[group.ravel() == g]
-            stress[idx], state[idx] = source.relax(
-                m, prm, held_stiffness(D, pattern), stress[idx], state[idx], tau,
-                self.numerics.source_substep_limit)
+        stiff = D
+        if held.any():  # one stiffness per particle
+            stiff = np.broadcast_to(D, (act.size, *D.shape)).copy()
+            patterns, group = np.unique(held, axis=0, return_inverse=True)
+            for g, pattern in enumerate(patterns):
+                stiff[group.ravel() == g] = held_stiffness(D, pattern)
+        stress[act], state[act] = source.relax(
+            m, prm, stiff, s0, state[act], tau, self.numerics.source_substep_limit)
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 

@@ -46,9 +46,24 @@ IMPLICIT_ABOVE = 64.0
 
 
 def relaxation(model, parameters, elastic, stress, state):
-    """``(D eps_dot_vp, state_rate, eps_dot_vp)`` for the given particles."""
+    """``(D eps_dot_vp, state_rate, eps_dot_vp)`` for the given particles.
+
+    Here and below ``elastic`` is one stiffness matrix D for all particles,
+    or one per particle, shape ``(n, ns, ns)``."""
     ep, qdot = model.source(parameters, stress, state)
-    return ep @ elastic.T, qdot, ep
+    return _apply(elastic, ep), qdot, ep
+
+
+def _apply(elastic, x):
+    """``D x`` per particle."""
+    if elastic.ndim == 2:
+        return x @ elastic.T
+    return np.einsum("ikl,il->ik", elastic, x)
+
+
+def _take(elastic, idx):
+    """The stiffness of the particles ``idx``."""
+    return elastic if elastic.ndim == 2 else elastic[idx]
 
 
 def active(model, parameters, stress, state) -> np.ndarray:
@@ -79,7 +94,7 @@ def stiffness(model, parameters, elastic, stress, state, rate=None) -> np.ndarra
         return lam
     s, q = stress[ok], state[ok]
     if qd is None:
-        _, qd_ok, _ = relaxation(model, parameters, elastic, s, q)
+        _, qd_ok, _ = relaxation(model, parameters, _take(elastic, ok), s, q)
     else:
         qd_ok = qd[ok]
     f0 = np.concatenate([-r[ok], qd_ok], axis=1)
@@ -95,7 +110,7 @@ def stiffness(model, parameters, elastic, stress, state, rate=None) -> np.ndarra
             else:
                 delta = 1e-7 * (np.abs(q[:, c - ns]) + 1e-7)
                 qp[:, c - ns] += delta
-            r1, q1, _ = relaxation(model, parameters, elastic, sp, qp)
+            r1, q1, _ = relaxation(model, parameters, _take(elastic, ok), sp, qp)
             jac[:, :, c] = (np.concatenate([-r1, q1], axis=1) - f0) / delta[:, None]
     finite = np.isfinite(jac).all(axis=(1, 2))
     lam[ok[~finite]] = np.inf
@@ -125,25 +140,25 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
     """
     stress = stress.copy()
     state = state.copy()
-    elastic_rate = strain_rate @ elastic.T
+    elastic_rate = _apply(elastic, strain_rate)
     implicit = np.flatnonzero(m == 0)
     if implicit.size:
         stress[implicit], state[implicit] = backward_euler(
-            model, parameters, elastic, stress[implicit], state[implicit],
+            model, parameters, _take(elastic, implicit), stress[implicit], state[implicit],
             elastic_rate[implicit], tau)
     idx = np.flatnonzero(m > 0)
     if idx.size:
         count = int(m[idx].max())
-        s, q, de = stress[idx], state[idx], elastic_rate[idx]
+        s, q, de, d_idx = stress[idx], state[idx], elastic_rate[idx], _take(elastic, idx)
         h = tau / count
         with np.errstate(over="ignore", invalid="ignore"):
             for _ in range(int(count)):
-                r, qd, _ = relaxation(model, parameters, elastic, s, q)
+                r, qd, _ = relaxation(model, parameters, d_idx, s, q)
                 if method == "euler":
                     s = s + h * (de - r)
                     q = q + h * qd
                 else:  # explicit midpoint
-                    r, qd, _ = relaxation(model, parameters, elastic,
+                    r, qd, _ = relaxation(model, parameters, d_idx,
                                           s + 0.5 * h * (de - r), q + 0.5 * h * qd)
                     s = s + h * (de - r)
                     q = q + h * qd
@@ -155,7 +170,8 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
         with np.errstate(invalid="ignore"):
             bad = ~(np.isfinite(q).all(axis=1) & (np.linalg.norm(s, axis=1) <= bound))
         if bad.any():
-            s[bad], q[bad] = backward_euler(model, parameters, elastic, stress[idx[bad]],
+            s[bad], q[bad] = backward_euler(model, parameters, _take(elastic, idx[bad]),
+                                            stress[idx[bad]],
                                             state[idx[bad]], de[bad], tau)
         stress[idx], state[idx] = s, q
     return stress, state
@@ -206,7 +222,7 @@ def backward_euler(model, parameters, elastic, stress, state, elastic_rate, tau,
     k = y0.shape[1]
 
     def residual(y, sel):
-        r, qd, _ = relaxation(model, parameters, elastic, y[:, :ns], y[:, ns:])
+        r, qd, _ = relaxation(model, parameters, _take(elastic, sel), y[:, :ns], y[:, ns:])
         return y - y0[sel] - tau * np.concatenate([elastic_rate[sel] - r, qd], axis=1)
 
     def size(g, sel):
