@@ -1,15 +1,19 @@
-"""Energy balance of the Cam-Clay half sample against the stabilisation settings.
+"""Energy balance of the Cam-Clay soil sample against the source coupling and the filter.
 
 For each variant prints (kinetic + strain + dissipation) / external work at
 0.1 s, the share of the external work removed by the filter, the rest
-("other": the scheme's own dissipation), and the energy fraction of the
-part of the solution the virtual particles do not see, |(I - P) u|^2 / |u|^2
-(the checkerboard family).  Writes benchmarks/results/energy_balance.json.
+("other": the scheme's own dissipation and the boundary imposition), and
+the energy fraction of the part of the solution the virtual particles do
+not see, |(I - P) u|^2 / |u|^2 (the checkerboard family).  Writes
+benchmarks/results/energy_balance.json.
 
-    python benchmarks/energy_balance.py
+    python benchmarks/energy_balance.py [--quick]
+
+``--quick`` runs only the half-sample variants at 21 x 41.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from pathlib import Path
@@ -20,19 +24,30 @@ import tsph_core as tsph
 from tsph_core import integrator
 
 ROOT = Path(__file__).parents[1]
+#: (label, example, numerics overrides, time overrides, geometry overrides)
 VARIANTS = [
-    ("default: fourth order, eps 0.3", 0.3, 4),
-    ("fourth order, eps 0.1", 0.1, 4),
-    ("no filter", 0.0, 4),
-    ("sixth order, eps 0.3", 0.3, 6),
+    ("default: split, filter 0.1 (eps 0.05)", "half", {}, {}, {}),
+    ("split, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
+    ("split, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
+    ("split, no filter", "half", {"filter_strength": 0.0}, {}, {}),
+    ("taylor, filter 0.1", "half", {"source_coupling": "taylor"}, {}, {}),
+    ("taylor, filter 0.6 (previous default)", "half",
+     {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
+    ("default, cfl 0.2", "half", {}, {"cfl": 0.2}, {}),
+    ("default, cfl 0.9", "half", {}, {"cfl": 0.9}, {}),
+    ("default, full sample 41 x 81", "full", {}, {}, {}),
+    ("taylor, filter 0.6, full sample", "full",
+     {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
+    ("default, half sample 41 x 81", "half", {}, {}, {"nx": 41, "ny": 81}),
 ]
 
 
-def run(eps, order):
-    case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
-    case.numerics.filter_strength = eps
-    sim = tsph.Simulation(case)
-    sim.integrator.numerics.filter_order = order
+def run(example, numerics, time_, geometry):
+    data = tsph.load_case(ROOT / "examples" / f"soil_{example}.toml").model_dump(by_alias=True)
+    data["numerics"].update(numerics)
+    data["time"].update(time_)
+    data["geometry"].update(geometry)
+    sim = tsph.Simulation(tsph.Case.model_validate(data))
     sc, rho, compliance, vol = sim.scene, sim.density, sim.compliance, sim.real.volume
 
     def energy(u):
@@ -61,17 +76,27 @@ def run(eps, order):
     balance = (e["kinetic"] + e["strain"] + sim.vp_dissipation) / w
     return {"balance": balance, "filter_loss": removed[0] / w,
             "other_loss": 1 - balance - removed[0] / w,
+            "dissipation_share": sim.vp_dissipation / w, "external_work": w,
+            "max_ebar_vp": float(sim.real.state[:, -1].max()),
             "unseen_energy_fraction": energy(d) / energy(u), "wall_s": wall}
 
 
 def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
     rows = []
-    print(f"{'variant':<32} {'balance':>8} {'filter':>7} {'other':>7} {'|(I-P)u|^2':>11} {'wall [s]':>8}")
-    for name, eps, order in VARIANTS:
-        r = run(eps, order)
-        rows.append({"variant": name, "filter_strength": eps, "filter_order": order, **r})
-        print(f"{name:<32} {r['balance']:>8.3f} {r['filter_loss']:>7.3f} {r['other_loss']:>7.3f} "
-              f"{r['unseen_energy_fraction']:>11.2e} {r['wall_s']:>8.1f}", flush=True)
+    print(f"{'variant':<40} {'balance':>8} {'filter':>7} {'other':>7} {'D/W':>6} "
+          f"{'|(I-P)u|^2':>11} {'wall [s]':>8}")
+    for name, example, numerics, time_, geometry in VARIANTS:
+        if a.quick and (example != "half" or geometry):
+            continue
+        r = run(example, numerics, time_, geometry)
+        rows.append({"variant": name, "example": example, "numerics": numerics, "time": time_,
+                     "geometry": geometry, **r})
+        print(f"{name:<40} {r['balance']:>8.3f} {r['filter_loss']:>7.3f} {r['other_loss']:>7.3f} "
+              f"{r['dissipation_share']:>6.3f} {r['unseen_energy_fraction']:>11.2e} "
+              f"{r['wall_s']:>8.1f}", flush=True)
     out = ROOT / "benchmarks" / "results" / "energy_balance.json"
     out.write_text(json.dumps(rows, indent=1))
 

@@ -4,7 +4,10 @@ Prints a table of (radius - 1) and writes benchmarks/results/stability.json.
 Set-up as in tests/test_stability.py: linear elastic, E = rho = 1, nu = 0.3,
 21-particle bar and 13 x 13 lattice, h = h_factor * spacing.
 
-    python benchmarks/stability.py [--h-factor 1.0] [--filter 0.3]
+    python benchmarks/stability.py [--h-factor 1.0] [--filter 0.1]
+
+``--filter`` is the case file's ``filter_strength`` (per unit Courant
+number: each step applies eps = filter_strength * cfl).
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import sys
 from pathlib import Path
 
 import tsph_core as tsph
+from tsph_core.case import Numerics
 from tsph_core.stability import spectral_radius, step_matrix
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -25,12 +29,13 @@ CFLS = (0.1, 0.3, 0.5, 0.7, 0.9)
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--h-factor", type=float, default=1.0)
-    ap.add_argument("--filter", type=float, default=0.3)
+    ap.add_argument("--filter", type=float,
+                    default=Numerics.model_fields["filter_strength"].default)
     ap.add_argument("--no-closure", action="store_true", help="the unclosed scheme, for comparison")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "stability.json"))
     a = ap.parse_args()
     rows = []
-    print(f"h_factor = {a.h_factor}, filter eps = {a.filter}, boundary closure "
+    print(f"h_factor = {a.h_factor}, filter_strength = {a.filter} (eps = {a.filter} * cfl), boundary closure "
           f"{'off' if a.no_closure else 'on'}: spectral radius - 1")
     print(f"{'dim':>3} {'cfl':>5} " + " ".join(f"{b:>10}" for b in BOUNDARY_SETS))
     for dim in (1, 2):

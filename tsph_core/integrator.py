@@ -26,8 +26,9 @@ Two couplings of the viscoplastic source ``S`` (``[numerics] source_coupling``):
   ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
   (:func:`tsph_core.source.relax`), holding stress components prescribed to
   be zero (:func:`held_stiffness`).  Second order in dt; every step is the
-  stable linear update plus relaxations that can only remove strain energy,
-  and the energy they remove is exactly the viscoplastic dissipation.
+  stable linear update plus relaxations that remove strain energy at the
+  dissipation rate, and the energy they remove is exactly the recorded
+  viscoplastic dissipation.
 * ``"taylor"``: ``S`` inside the Taylor steps as written above (seed eqs.
   12-13), sub-cycled where it is stiff.  For a mild source this is exactly
   the seed's scheme.
