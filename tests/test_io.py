@@ -75,9 +75,11 @@ def test_round_trip(tmp_path):
 
 
 def _snapshots(path):
+    """Complete snapshots in the file (a record's time is written after its data)."""
     try:
         with netCDF4.Dataset(path) as nc:
-            return len(nc["fields"].dimensions["time"])
+            t = np.ma.filled(nc["fields"]["time"][:], np.nan)
+            return int(np.sum(np.isfinite(t) & (np.abs(t) < 1e30)))
     except (OSError, IndexError, KeyError, RuntimeError):  # not created yet
         return 0
 
@@ -103,9 +105,12 @@ def test_killed_run_leaves_a_readable_file(tmp_path):
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    ds = xr.open_dataset(out, group="fields")
+    # a kill inside a record's write leaves that one record without a time;
+    # open_result leaves it out and keeps every complete one
+    raw = xr.open_dataset(out, group="fields").sizes["time"]
+    ds = tsph.open_result(out)["fields"].ds
     n = ds.sizes["time"]
-    assert n >= seen
+    assert n >= seen and raw - n <= 1
     dt = tsph.load_case(case).time.cfl * 0.025 / 209.7  # an upper bound on the step
     assert np.abs(ds["time"].values - 0.002 * np.arange(n)).max() <= dt
     assert np.isfinite(ds["stress_yy"].values).all()
@@ -177,3 +182,21 @@ def test_blow_up_exits_3_naming_step_time_particle_variable(tmp_path, capsys):
     assert hist.sizes["time"] == step
     assert float(hist["time"][-1]) < t
     assert np.isfinite(tree["fields"].ds["stress_yy"].values).all()
+
+
+def test_open_result_leaves_out_a_record_without_time(tmp_path):
+    """What a kill inside a snapshot write leaves: data at a new index, no time."""
+    case = tsph.load_case(ROOT / "examples" / "bar_pulse.toml")
+    out = tmp_path / "bar.nc"
+    tsph.Simulation(case).run(out).close()
+    with tsph.open_result(out) as tree:
+        complete = tree["fields"].ds.sizes["time"]
+    with netCDF4.Dataset(out, "a") as nc:
+        g = nc["fields"]
+        k = len(g.dimensions["time"])
+        g["velocity_x"][k, :] = 1.0  # the data of an interrupted record
+    with xr.open_dataset(out, group="fields") as raw:
+        assert raw.sizes["time"] == complete + 1
+    ds = tsph.open_result(out)["fields"].ds
+    assert ds.sizes["time"] == complete
+    assert np.isfinite(ds["velocity_x"].values).all() and np.isfinite(ds["time"].values).all()

@@ -179,9 +179,11 @@ class Recorder:
             self._append_rows(nc)
             g = nc["fields"]
             k = len(g.dimensions["time"])
-            g["time"][k] = s.time
+            # time last: a record whose write a kill interrupts has no valid
+            # time, and open_result leaves it out
             for v in self.fields:
                 g[v.name][k, :] = v.value(s)
+            g["time"][k] = s.time
 
     def sample_probes(self) -> None:
         s = self.sim
@@ -206,9 +208,9 @@ class Recorder:
             g = nc[group]
             k = len(g.dimensions["time"])
             m = len(rows)
-            g["time"][k:k + m] = np.array([t for t, _ in rows])
             for name in rows[0][1]:
                 g[name][k:k + m, ...] = np.array([r[name] for _, r in rows])
+            g["time"][k:k + m] = np.array([t for t, _ in rows])  # last, as in snapshot
             rows.clear()
 
     def close(self, status: str = "completed") -> None:
@@ -219,5 +221,17 @@ class Recorder:
 
 
 def open_result(path) -> xr.DataTree:
-    """Open a result file as an ``xarray.DataTree`` (groups fields, probes, history)."""
-    return xr.open_datatree(path, engine="netcdf4")
+    """Open a result file as an ``xarray.DataTree`` (groups fields, probes, history).
+
+    Records without a valid time are left out: the recorder writes a
+    record's time after its data, so these are the records whose write a
+    kill interrupted."""
+    tree = xr.open_datatree(path, engine="netcdf4")
+    for name in ("fields", "probes", "history"):
+        if name not in tree.children or "time" not in tree[name].ds.dims:
+            continue
+        t = tree[name].ds["time"].values
+        complete = np.isfinite(t) & (np.abs(t) < 1e30)  # netCDF's default fill is 9.97e36
+        if not complete.all():
+            tree[name] = xr.DataTree(tree[name].to_dataset().isel(time=np.flatnonzero(complete)))
+    return tree
