@@ -92,18 +92,29 @@ def test_relaxation_holds_zero_prescribed_stress():
     expected[1, 1] = E
     np.testing.assert_allclose(reduced, expected, rtol=1e-12, atol=1e-6)
     np.testing.assert_array_equal(held_stiffness(D, np.zeros(3, bool)), D)
-    # a Cam-Clay particle on that side relaxes along sigma_yy only, and the
-    # energy it loses equals the work sigma : Delta eps_vp of the flow
+    # a Cam-Clay particle on that side relaxes along sigma_yy only, as the
+    # uniaxial ODE sigma_yy' = -E eps_dot_vp_yy written out here and solved
+    # by Radau; the dissipation recorded is the strain energy it loses
+    from scipy.integrate import solve_ivp
+
     from tsph_core import source
     from tsph_core.registry import load
     model = load("perzyna_cam_clay")
     prm = model.Parameters(**CC)
     s0 = np.array([[0.0, -6e5, 0.0]])
     q0 = np.array([[CC["pc0"], 0.0]])
-    s1, q1 = source.relax(model, prm, reduced, s0, q0, 1e-3, limit=0.05)
+    tau = 1e-3
+    s1, q1 = source.relax(model, prm, reduced, s0, q0, tau, limit=0.01)
     assert s1[0, 0] == 0.0 and s1[0, 2] == 0.0
-    assert -6e5 < s1[0, 1] < -1e5  # relaxed towards the surface
-    eps_vp = -(s1 - s0)[0, 1] / E  # yy strain frozen: Delta eps_vp_yy = -Delta sigma_yy / E
-    work = 0.5 * (s0 + s1)[0, 1] * eps_vp
+
+    def rhs(_, y):
+        ep, qd = model.source(prm, np.array([[0.0, y[0], 0.0]]), y[None, 1:])
+        return np.concatenate([[-E * ep[0, 1]], qd[0]])
+
+    ref = solve_ivp(rhs, (0.0, tau), [s0[0, 1], *q0[0]], method="Radau", rtol=1e-10, atol=1e-6)
+    assert -6e5 < ref.y[0, -1] < -1e5  # the path relaxes substantially
+    np.testing.assert_allclose(s1[0, 1], ref.y[0, -1], rtol=1e-5)
+    np.testing.assert_allclose(q1[0], ref.y[1:, -1], rtol=1e-5)
     lost = 0.5 * (s0[0, 1] ** 2 - s1[0, 1] ** 2) / E
-    assert work > 0 and lost == pytest.approx(work, rel=1e-12)
+    work = source.source_work(D, s0, s1, np.zeros_like(s0), tau)[0]
+    assert lost > 0 and work == pytest.approx(lost, rel=1e-10)
