@@ -113,6 +113,8 @@ class TaylorIntegrator:
         #: particles above yield in it (zero for a model without a source)
         self.dissipated = 0.0
         self.active_fraction = 0.0
+        #: held-stress pattern -> its reduced stiffness (held_stiffness), built once
+        self._held: dict[bytes, np.ndarray] = {}
 
     def step(self, t, dt, velocity, stress, state):
         """Advance in place from t to t + dt."""
@@ -151,7 +153,10 @@ class TaylorIntegrator:
             stiff = np.broadcast_to(D, (act.size, *D.shape)).copy()
             patterns, group = np.unique(held, axis=0, return_inverse=True)
             for g, pattern in enumerate(patterns):
-                stiff[group.ravel() == g] = held_stiffness(D, pattern)
+                key = pattern.tobytes()
+                if key not in self._held:
+                    self._held[key] = held_stiffness(D, pattern)
+                stiff[group.ravel() == g] = self._held[key]
         stress[act], state[act] = source.relax(
             m, prm, stiff, s0, state[act], tau, self.numerics.source_substep_limit)
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)

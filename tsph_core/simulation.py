@@ -119,7 +119,7 @@ class Simulation:
         self.active_fraction = 0.0
         # |v| above 100 wave speeds or |sigma| above 100 E is no longer small-strain
         # dynamics: treat it as a blow-up, as for a non-finite value
-        self._limits = (100.0 * wave_speed(p.E, p.nu, p.density, dim), 100.0 * p.E)
+        self._limits = (100.0 * self.wave_speed, 100.0 * p.E)
         self.time = 0.0
         self.step_count = 0
         self.external_work = 0.0
