@@ -11,12 +11,15 @@ Method (docs/paper.md, "Measuring the bands"):
    offset step one spacing) finds straight bands one at a time, strongest
    first; each takes the points within 1.5 spacings of its line, one per
    row, and its neighbourhood in (angle, offset) is suppressed.  Crossing
-   bands are found as separate lines.
+   bands are found as separate lines, and the points where they cross
+   belong to both.
 3. **Measures.**  Lines with at least ``min_rows`` points are kept.  A
    least-squares line ``x = a + b y`` gives the inclination to the
    horizontal, ``atan(1 / |b|)``; rows whose ridge is more than 1.5 times
-   the band's median width (where two bands merge) are left out of the fit
-   and of the width.  The start point is the band's end
+   the band's median width (where two bands merge), and points that lie
+   on two lines, are left out of the fit and of the width.  Each line's
+   points are re-selected about its own fit (a few sweeps), so that
+   mirror-image bands measure alike.  The start point is the band's end
    nearest the top or bottom face.  The width is the full width at half
    maximum of the field across the band: the horizontal half-maximum width
    on each row, by linear interpolation, times ``sin(inclination)``; the
@@ -89,6 +92,34 @@ def _half_width(row, i, xs):
     return right - left
 
 
+def _nearest_per_row(dist, rows, tol):
+    """Indices of the points within ``tol`` of a line, one per row (the
+    nearest): a band crosses each row once."""
+    near = dist <= tol
+    out = []
+    for r in np.unique(rows[near]):
+        cand = np.flatnonzero(near & (rows == r))
+        out.append(cand[np.argmin(dist[cand])])
+    return np.array(out, dtype=int)
+
+
+def _refine(pts, rows, inl, h, tol=1.5, sweeps=3):
+    """Re-select a line's points about its least-squares fit ``x = a + b y``
+    rather than about the Hough cell, whose offset bins are not mirror
+    symmetric; a few sweeps make mirror-image bands measure alike."""
+    for _ in range(sweeps):
+        if len(inl) < 3:
+            break
+        b, a = np.polyfit(pts[inl, 1], pts[inl, 0], 1)
+        # horizontal distance times cos(angle) = distance normal to the line
+        dist = np.abs(pts[:, 0] - (a + b * pts[:, 1])) / np.hypot(1.0, b)
+        new = _nearest_per_row(dist, rows, tol * h)
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    return inl
+
+
 def find_bands(x, y, values, threshold=0.5, min_rows=6):
     """Bands in a field on a rectangular lattice; returns a list of :class:`Band`."""
     xs, ys, grid = _lattice(np.asarray(x), np.asarray(y), np.asarray(values))
@@ -122,9 +153,11 @@ def find_bands(x, y, values, threshold=0.5, min_rows=6):
         t, k = np.unravel_index(np.argmax(acc), acc.shape)
         if acc[t, k] < min_rows:
             break
-        near = (np.abs(rho[:, t] - rho_bins[k]) <= 1.5 * h) & ~taken
-        # one point per row: a band crosses each row once
-        inl = [np.flatnonzero(near & (rows == r))[0] for r in np.unique(rows[near])]
+        # points already on a stronger line stay available: where two bands
+        # cross, the crossing belongs to both (taking it from the weaker one
+        # makes the measurement of mirror-image bands asymmetric)
+        inl = _nearest_per_row(np.abs(rho[:, t] - rho_bins[k]), rows, 1.5 * h)
+        inl = _refine(pts, rows, inl, h)
         if len(inl) >= min_rows:
             lines.append(np.array(inl))
             taken[inl] = True
@@ -139,15 +172,18 @@ def find_bands(x, y, values, threshold=0.5, min_rows=6):
     # 3. measures
     bands = []
     mid = 0.5 * (ys[0] + ys[-1])
+    shared = np.bincount(np.concatenate(lines), minlength=len(pts)) > 1 if lines \
+        else np.zeros(len(pts), dtype=bool)
     for inl in lines:
         p = pts[inl]
         order = np.argsort(p[:, 1])
-        p, r = p[order], rows[inl][order]
+        p, r, own = p[order], rows[inl][order], ~shared[inl][order]
         widths = np.array([_half_width(grid[j], int(np.argmin(abs(xs - px))), xs)
                            for (px, _), j in zip(p, r)])
         # rows where two bands merge (a crossing, or bands meeting) show one
-        # wide ridge: leave them out of the line fit and the width
-        clean = widths <= 1.5 * np.median(widths)
+        # wide ridge, and points on two lines belong to neither alone: leave
+        # them out of the line fit and the width
+        clean = (widths <= 1.5 * np.median(widths)) & own
         if clean.sum() < 3:
             clean[:] = True
         slope, _ = np.polyfit(p[clean, 1], p[clean, 0], 1)
