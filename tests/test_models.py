@@ -217,6 +217,65 @@ def test_cam_clay_tension_cut_off():
     assert ds["ebar_vp"].values[-1] > 0
 
 
+def test_tension_cut_off_path_matches_radau_at_5000_steps():
+    """[accuracy] acceptance 5: a plane-stress path that starts in tension,
+    eps_dot = (0.6, 0.4, 0.8) 1/s for 0.05 s at gamma = 20.  It yields in the
+    tension cut-off, where the flow is about 1e3 times stiffer than beside it
+    and turns within microseconds, and ends on the dry side in compression.
+    With 5,000 steps (dt = 1e-5 s, a sixth of the wave step) the driver was
+    81 % off in stress: one backward Euler step per step landed on another
+    point of the yield surface.  The error-controlled implicit integration
+    (source.adaptive_implicit) follows the trajectory."""
+    rate, t_end = (0.6, 0.4, 0.8), 0.05
+    ds = tsph.material_point("perzyna_cam_clay", CC, rate, t_end, 5000)
+    s = np.column_stack([ds[f"stress_{c}"].values for c in ("xx", "yy", "xy")])
+    s_ref, q_ref = ref.reference(ref.cam_clay_flow, CC, rate, t_end, np.zeros(3),
+                                 np.array([CC["pc0"], 0.0]), ds.time.values[::50])
+    scale = np.abs(s_ref).max()
+    # the end state (81 % off before) to 1e-6; the history to 3e-4 of the
+    # largest stress: the implicit path keeps first-order backward Euler
+    # steps, with their local error held below 1e-6 (source.POINT_RTOL)
+    assert np.abs(s[-1] - s_ref[-1]).max() < 1e-6 * scale
+    assert np.abs(s[::50] - s_ref).max() < 3e-4 * scale
+    for k, name in enumerate(("pc", "ebar_vp")):
+        q = ds[name].values[::50]
+        assert abs(q[-1] - q_ref[-1, k]) < 1e-6 * abs(q_ref[-1, k])
+        assert np.abs(q - q_ref[:, k]).max() < 3e-4 * np.abs(q_ref[:, k]).max()
+    # the path does go through the cut-off: it starts in tension (p < 0) and
+    # yields there, then ends in compression on the dry side
+    p = -(s[:, 0] + s[:, 1]) / 3
+    first_yield = np.argmax(ds["ebar_vp"].values > 0)
+    assert p[first_yield - 1] < 0 and p[-1] > 0
+
+
+def test_explicit_substep_that_leaves_the_stability_interval_is_redone():
+    """A state just inside the cut-off surface, driven across it within the
+    step: the stiffness estimate at the start (elastic: zero) plans one
+    explicit substep; the check after the fact sees lambda h far above 2
+    and the particle is integrated again implicitly, ending within 1e-4 of
+    Radau instead of being thrown off."""
+    prm = PerzynaCamClay.Parameters(**CC)
+    D = elastic_matrix(CC["E"], CC["nu"], 2)
+    rate = np.array([[0.6, 0.4, 0.8]])
+    tau = 1e-4
+    s0 = np.array([[1.9e4, 1.5e4, 7.3e3]])  # elastic, just short of the cut-off
+    q0 = np.array([[CC["pc0"], 0.0]])
+    assert not PerzynaCamClay.active(prm, s0, q0)[0]
+    assert source.stiffness(PerzynaCamClay, prm, D, s0, q0)[0] == 0.0
+    redone = []
+    orig = source.adaptive_implicit
+    source.adaptive_implicit = lambda *a, **k: redone.append(a[3].shape[0]) or orig(*a, **k)
+    try:
+        s1, q1 = source.subcycle(PerzynaCamClay, prm, D, s0, q0, rate, tau,
+                                 np.array([1]), method="midpoint", rtol=1e-6)
+    finally:
+        source.adaptive_implicit = orig
+    assert redone == [1]
+    s_ref, q_ref = ref.reference(ref.cam_clay_flow, CC, rate[0], tau, s0[0], q0[0],
+                                 np.array([0.0, tau]))
+    assert np.abs(s1[0] - s_ref[-1]).max() < 1e-4 * np.abs(s_ref[-1]).max()
+
+
 def test_mild_source_reduces_to_the_plain_two_step_update():
     """With a mild source and the "taylor" coupling every particle takes the
     plain update of seed eqs. 12-13."""

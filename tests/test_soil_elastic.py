@@ -51,8 +51,9 @@ def test_a_model_with_a_source_is_called(coupling):
         # twice per step, at the virtual particles: t^n (step 1) and t^{n+1/2} (step 2)
         assert calls == [(800, 3)] * 6
     else:
-        # two relaxations of the real particles per step (grouped by the stress
-        # components a side holds at zero), each one stiffness estimate (zero
-        # source: no Jacobian) and one midpoint substep (2 calls)
-        assert sum(rows for rows, _ in calls) == 3 * 2 * 3 * 861
+        # two relaxations of the real particles per step, each one stiffness
+        # estimate (zero source: no Jacobian) and one midpoint substep: its
+        # two stages and the rate at its end, which checks after the fact that
+        # the substep stayed inside the explicit stability interval (4 calls)
+        assert sum(rows for rows, _ in calls) == 3 * 2 * 4 * 861
         assert all(cols == 3 for _, cols in calls)

@@ -18,7 +18,7 @@ STRESS_NAMES = {1: ("xx",), 2: ("xx", "yy", "xy")}
 
 def material_point(model, parameters, strain_rate, t_end, steps=1000,
                    initial_stress=None, initial_state=None,
-                   substep_limit=source.SUBSTEP_LIMIT) -> xr.Dataset:
+                   substep_limit=source.SUBSTEP_LIMIT, rtol=source.POINT_RTOL) -> xr.Dataset:
     """Integrate one material point to ``t_end`` in ``steps`` equal steps.
 
     ``model`` is a model class or its registered name; ``parameters`` a dict
@@ -29,6 +29,8 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     ``substep_limit`` is the largest ``lambda h`` of one source substep
     (:mod:`tsph_core.source`): the default 1 is what the particle scheme
     uses; 0.02 resolves the stiff initial layer after yield to ~1e-8.
+    ``rtol`` is the local error tolerance where the source is integrated
+    implicitly (:func:`tsph_core.source.adaptive_implicit`).
 
     Returns a Dataset over ``time`` with ``stress_*`` [Pa], every state
     variable, and ``substeps`` (the number of source substeps per step).
@@ -75,7 +77,8 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
             lam = np.maximum(source.stiffness(cls, prm, elastic, stress, state),
                              source.stiffness(cls, prm, elastic, trial, state))
             m = source.substeps(lam, tau, substep_limit)
-            stress, state = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m)
+            stress, state = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m,
+                                            rtol=rtol)
         else:
             m = np.ones(1, dtype=np.int64)
             stress = stress + dt * rate @ elastic.T

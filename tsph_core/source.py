@@ -11,17 +11,21 @@ The Perzyna source is stiff: an explicit update is stable only for
 ``sigma' = -D eps_dot_vp`` (about ``gamma n:D:n / F0`` for N = 1; seed
 parameters give ``2/lambda ~ 2e-5 s`` against a wave step of ``6e-5 s``).
 
-:func:`stiffness` estimates ``lambda`` per particle by a directional
-difference of the relaxation rate along its own direction, which is the
-dominant (return-to-surface) direction for associated Perzyna flow.
+:func:`stiffness` estimates ``lambda`` per particle as the spectral radius
+of a forward-difference Jacobian of the local right-hand side.
 :func:`subcycle` then integrates the ODE with ``m = ceil(lambda tau / z)``
 equal substeps of an explicit Runge-Kutta method: forward Euler (order 1,
 used for the half-step predictor of step 1) or the explicit midpoint rule
 (order 2, used for step 2 and the material-point driver), keeping
 ``lambda h <= z`` (``[numerics] source_substep_limit``, default 1) inside
-the stability regions of both (2 for each).  Where ``lambda tau`` exceeds
-IMPLICIT_ABOVE, or explicit substeps diverge because the stiffness rose
-within the step, the particle is integrated by backward Euler instead.
+the stability regions of both (2 for each).  The estimate at the start of a
+step cannot see a stiffness that rises within it (a state entering the
+Cam-Clay tension cut-off is about 1e3 times stiffer than one beside it), so
+every explicit substep is checked after the fact and a particle that left
+the stability interval is integrated again.  Where ``lambda tau`` exceeds
+IMPLICIT_ABOVE, or the check fails, the particle is integrated by
+:func:`adaptive_implicit`: backward Euler with step doubling and local
+error control, which never accepts a Newton iteration that did not converge.
 
 The integrator couples the source in one of two ways (see
 :mod:`tsph_core.integrator`): by default (``"split"``) it relaxes the real
@@ -40,9 +44,21 @@ import numpy as np
 #: source_substep_limit); smaller is more accurate in the stiff initial layer
 SUBSTEP_LIMIT = 1.0
 #: above this lambda * tau a particle is integrated implicitly instead
-#: (backward Euler, unconditionally stable): extreme stiffness, e.g. Cam-Clay
+#: (:func:`adaptive_implicit`, L-stable): extreme stiffness, e.g. Cam-Clay
 #: states pushed into tension, would otherwise cost thousands of substeps
 IMPLICIT_ABOVE = 64.0
+#: largest lambda * h accepted after the fact in an explicit substep: the
+#: real-axis stability bound of forward Euler and of the explicit midpoint rule
+EXPLICIT_STABLE = 2.0
+#: local error tolerance of :func:`adaptive_implicit` in the particle scheme
+#: (scaled max norm): far below the splitting error of the source coupling
+#: (4e-5 of the stress at the wave step, docs/numerics.md) only at a cost of
+#: 5x the run time (soil_half: 1e-4 took 209 s, 1e-3 40 s)
+IMPLICIT_RTOL = 1e-3
+#: the same for the material-point driver, which is a reference tool
+POINT_RTOL = 1e-6
+#: most substeps :func:`adaptive_implicit` may take over one interval
+MAX_IMPLICIT_SUBSTEPS = 2000
 
 
 def relaxation(model, parameters, elastic, stress, state):
@@ -123,57 +139,79 @@ def substeps(lam: np.ndarray, tau: float, limit: float = SUBSTEP_LIMIT) -> np.nd
     """Number of equal substeps so that lambda h <= limit.
 
     Where lambda tau > IMPLICIT_ABOVE the count is 0, meaning: integrate this
-    particle implicitly (:func:`backward_euler`)."""
+    particle implicitly (:func:`adaptive_implicit`)."""
     m = np.maximum(np.ceil(lam * tau / limit), 1)
     return np.where(lam * tau > IMPLICIT_ABOVE, 0, m).astype(np.int64)
 
 
-def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, method="midpoint"):
+def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, method="midpoint",
+             rtol=IMPLICIT_RTOL):
     """Integrate the local ODE over ``tau``, explicitly where ``m[i] > 0``.
 
     All explicit particles take the same number of substeps, the largest
     ``m``: one vectorised source call per stage costs about the same for
     one particle as for many, and the particles that need fewer substeps
-    gain accuracy.  Particles with ``m[i] == 0`` use :func:`backward_euler`.
+    gain accuracy.  Particles with ``m[i] == 0`` use :func:`adaptive_implicit`.
+
+    Every explicit substep is checked after the fact: the stiffness seen
+    between its stages and its end, ``|f(y_b) - f(y_a)| / |y_b - y_a|``
+    (scaled), must keep ``lambda h`` inside the method's stability interval
+    (``<= 2``), and the result must be finite.  The stiffness can rise far
+    within a step (a state entering the Cam-Clay tension cut-off is about
+    1e3 times stiffer than one beside it), which no estimate at the start
+    of the step sees.  A particle that fails is integrated again from its
+    initial state by :func:`adaptive_implicit`.
+    ``rtol`` is the local error tolerance of the implicit path.
     Returns the new ``(stress, state)``; the caller forms the viscoplastic
     work of the whole update with :func:`source_work`.
     """
+    stress0, state0 = stress, state
     stress = stress.copy()
     state = state.copy()
     elastic_rate = _apply(elastic, strain_rate)
-    implicit = np.flatnonzero(m == 0)
-    if implicit.size:
-        stress[implicit], state[implicit] = backward_euler(
-            model, parameters, _take(elastic, implicit), stress[implicit], state[implicit],
-            elastic_rate[implicit], tau)
+    redo = np.flatnonzero(m == 0)
     idx = np.flatnonzero(m > 0)
     if idx.size:
         count = int(m[idx].max())
         s, q, de, d_idx = stress[idx], state[idx], elastic_rate[idx], _take(elastic, idx)
+        ns = s.shape[1]
+        scale = _scales(s, q, de, tau, elastic)
         h = tau / count
-        with np.errstate(over="ignore", invalid="ignore"):
-            for _ in range(int(count)):
-                r, qd, _ = relaxation(model, parameters, d_idx, s, q)
+        bad = np.zeros(idx.size, dtype=bool)
+
+        def rhs(y):
+            r, qd, _ = relaxation(model, parameters, d_idx, y[:, :ns], y[:, ns:])
+            return np.concatenate([de - r, qd], axis=1)
+
+        def rate_of_change(fa, fb, ya, yb):
+            # |f(y_b) - f(y_a)| / |y_b - y_a| in the scaled max norm [1/s]
+            dy = np.abs((yb - ya) / scale).max(axis=1)
+            df = np.abs((fb - fa) / scale).max(axis=1)
+            return np.where(dy > 0.0, df / np.where(dy > 0.0, dy, 1.0), 0.0)
+
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            y = np.concatenate([s, q], axis=1)
+            f0 = rhs(y)
+            for _ in range(count):
                 if method == "euler":
-                    s = s + h * (de - r)
-                    q = q + h * qd
+                    y1 = y + h * f0
+                    f1 = rhs(y1)
+                    lam = rate_of_change(f0, f1, y, y1)
                 else:  # explicit midpoint
-                    r, qd, _ = relaxation(model, parameters, d_idx,
-                                          s + 0.5 * h * (de - r), q + 0.5 * h * qd)
-                    s = s + h * (de - r)
-                    q = q + h * qd
-        # The stiffness can rise within the step (a state driven into
-        # tension).  Viscoplastic relaxation only pulls the stress back from
-        # the elastic trial, so a result far beyond |sigma0| + tau |D eps_dot|
-        # means the explicit substeps diverged: redo those implicitly.
-        bound = 2.0 * (np.linalg.norm(stress[idx], axis=1) + tau * np.linalg.norm(de, axis=1))
-        with np.errstate(invalid="ignore"):
-            bad = ~(np.isfinite(q).all(axis=1) & (np.linalg.norm(s, axis=1) <= bound))
-        if bad.any():
-            s[bad], q[bad] = backward_euler(model, parameters, _take(elastic, idx[bad]),
-                                            stress[idx[bad]],
-                                            state[idx[bad]], de[bad], tau)
-        stress[idx], state[idx] = s, q
+                    ym = y + 0.5 * h * f0
+                    fm = rhs(ym)
+                    y1 = y + h * fm
+                    f1 = rhs(y1)
+                    lam = np.maximum(rate_of_change(f0, fm, y, ym),
+                                     rate_of_change(fm, f1, ym, y1))
+                bad |= ~(lam * h <= EXPLICIT_STABLE) | ~np.isfinite(y1).all(axis=1)
+                y, f0 = y1, f1
+        stress[idx], state[idx] = y[:, :ns], y[:, ns:]
+        redo = np.concatenate([redo, idx[bad]])
+    if redo.size:
+        stress[redo], state[redo] = adaptive_implicit(
+            model, parameters, _take(elastic, redo), stress0[redo], state0[redo],
+            elastic_rate[redo], tau, rtol)
     return stress, state
 
 
@@ -182,7 +220,8 @@ def relax(model, parameters, elastic, stress, state, tau, limit=SUBSTEP_LIMIT):
 
     Integrates ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
     with :func:`subcycle` (explicit midpoint, ``ceil(lambda tau / z)``
-    substeps; backward Euler where ``lambda tau > IMPLICIT_ABOVE``).  This is
+    substeps; :func:`adaptive_implicit` where ``lambda tau > IMPLICIT_ABOVE``
+    or where a substep fails its after-the-fact stability check).  This is
     the source half of the Strang splitting in the integrator.  Along the
     exact solution the strain energy falls at the dissipation rate,
     ``d/dt (1/2 sigma : D^-1 sigma) = -sigma : eps_dot_vp <= 0``.
@@ -207,53 +246,140 @@ def source_work(elastic, stress_old, stress_new, strain_rate, tau):
     return np.einsum("ij,ij->i", 0.5 * (stress_old + stress_new), d_vp)
 
 
-def backward_euler(model, parameters, elastic, stress, state, elastic_rate, tau,
-                   tol=1e-10, max_iter=50):
-    r"""Implicit (backward Euler) update of the local ODE over ``tau``.
+def _scales(stress, state, elastic_rate, tau, elastic):
+    """Per-particle, per-component size of ``y = (sigma, q)`` for error norms:
+    the largest stress component plus the elastic increment over ``tau`` (with
+    a floor of 1e-9 of the stiffness) for every stress component, and
+    ``|q_c|`` plus 1e-3 (in the state's own units: 1e-3 Pa for ``pc``, a strain of
+    1e-3 for ``ebar_vp``) for each state variable."""
+    floor = 1e-9 * np.abs(elastic).max()
+    s = np.abs(stress).max(axis=1) + tau * np.abs(elastic_rate).max(axis=1) + floor
+    return np.concatenate(
+        [np.repeat(s[:, None], stress.shape[1], axis=1), np.abs(state) + 1e-3], axis=1)
 
-    Solves ``y = y0 + tau f(y)`` for ``y = (sigma, q)`` by Newton's method with
-    a forward-difference Jacobian and step halving, vectorised over
-    particles.  First order, L-stable: used only where explicit sub-cycling
-    would need more than MAX_SUBSTEPS substeps.
+
+def adaptive_implicit(model, parameters, elastic, stress, state, elastic_rate, tau,
+                      rtol=IMPLICIT_RTOL):
+    r"""Error-controlled, L-stable integration of the local ODE over ``tau``.
+
+    ``y' = F(y)`` with ``y = (sigma, q)`` and ``F = (D eps_dot - D eps_dot_vp, q_dot)``.
+    Each substep of length ``h`` takes one backward Euler step, ``y_F``, and
+    two of ``h/2``, ``y_H``; ``y_H`` is kept (first order, L-stable).  Its
+    local error is estimated by ``(I - h/2 J)^-1 (y_H - y_F)``, with ``J`` the
+    Jacobian of the last Newton solve: the raw difference decays only like
+    ``1/(lambda h)`` in the stiff, damped components, and would force steps
+    far shorter than the accuracy needs, while the filtered one decays like
+    ``1/(lambda h)^2`` there and is unchanged in the slow components (the
+    filtering of Shampine, used in Radau5; Hairer & Wanner, *Solving ODEs
+    II*, sec. IV.8).  A substep is accepted when the estimate is below
+    ``rtol`` in the scaled max norm (:func:`_scales`); the next ``h`` follows
+    from it.  A substep whose Newton iterations do not converge is rejected
+    and its step divided by 4, never accepted.
+
+    One backward Euler step over the whole interval is not enough: entering
+    the Cam-Clay tension cut-off the flow direction turns by almost 90
+    degrees within microseconds, and one step lands on another point of the
+    yield surface than the true trajectory (the tension path of
+    tests/test_models.py ended 81 % off in stress with 5,000 steps; now
+    within 1e-6 of Radau).
+    Returns the new ``(stress, state)``.
     """
-    ns = stress.shape[1]
-    y0 = np.concatenate([stress, state], axis=1)
-    scale = np.abs(y0).max(axis=1, keepdims=True) + np.abs(elastic).max() * 1e-6
+    n, ns = stress.shape
+    y = np.concatenate([stress, state], axis=1)
+    scale = _scales(stress, state, elastic_rate, tau, elastic)
+    t = np.zeros(n)
+    h = np.full(n, float(tau))
+    todo = np.arange(n)
+    for _ in range(MAX_IMPLICIT_SUBSTEPS):
+        if not todo.size:
+            break
+        hs = np.minimum(h[todo], tau - t[todo])
+        d, y0, g, sc = _take(elastic, todo), y[todo], elastic_rate[todo], scale[todo]
+        y_full, ok, _ = _implicit_euler(model, parameters, d, y0, g, hs, sc, ns)
+        y_half, ok1, _ = _implicit_euler(model, parameters, d, y0, g, 0.5 * hs, sc, ns)
+        y_half, ok2, jac = _implicit_euler(model, parameters, d, y_half, g, 0.5 * hs, sc, ns)
+        ok &= ok1 & ok2
+        with np.errstate(invalid="ignore", over="ignore"):
+            diff = np.nan_to_num((y_half - y_full) / sc, nan=np.inf)
+            try:
+                diff = np.linalg.solve(jac, diff[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                pass
+            err = np.abs(diff).max(axis=1) / rtol
+        accept = ok & (err <= 1.0)
+        y_new = y_half
+        done = todo[accept]
+        y[done] = y_new[accept]
+        t[done] += hs[accept]
+        # step-size control for an error ~ h^2 (that of y_H)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = np.where(ok, 0.9 / np.sqrt(np.maximum(err, 1e-12)), 0.25)
+        h[todo] = hs * np.clip(factor, 0.2, 4.0)
+        finished = t[todo] >= tau * (1.0 - 1e-12)
+        todo = todo[~finished]
+    else:
+        raise RuntimeError(
+            f"viscoplastic source: {todo.size} particle(s) not integrated in "
+            f"{MAX_IMPLICIT_SUBSTEPS} implicit substeps")
+    return y[:, :ns], y[:, ns:]
+
+
+def _implicit_euler(model, parameters, elastic, y0, elastic_rate, h, scale, ns,
+                    tol=1e-10, max_iter=30):
+    r"""Backward Euler ``y = y0 + h F(y)`` per particle (``h`` an array), by Newton's
+    method with a forward-difference Jacobian and step halving, from the
+    elastic trial state.  Returns ``(y, converged)``; ``converged`` is False
+    where the scaled Newton update did not fall below ``tol``."""
     k = y0.shape[1]
 
     def residual(y, sel):
         r, qd, _ = relaxation(model, parameters, _take(elastic, sel), y[:, :ns], y[:, ns:])
-        return y - y0[sel] - tau * np.concatenate([elastic_rate[sel] - r, qd], axis=1)
-
-    def size(g, sel):
-        return np.abs(g / scale[sel]).max(axis=1)
+        f = np.concatenate([elastic_rate[sel] - r, qd], axis=1)
+        return (y - y0[sel] - h[sel, None] * f) / scale[sel]
 
     every = np.arange(y0.shape[0])
     y = y0.copy()
-    y[:, :ns] += tau * elastic_rate  # start from the elastic trial state
-    g = residual(y, every)
-    for _ in range(max_iter):
-        sel = np.flatnonzero(size(g, every) > tol)
-        if not sel.size:
-            break
-        ys, gs = y[sel], g[sel]
-        jac = np.empty((sel.size, k, k))
-        for c in range(k):
-            dy = np.zeros_like(ys)
-            dy[:, c] = 1e-7 * scale[sel, 0]
-            jac[:, :, c] = (residual(ys + dy, sel) - gs) / dy[:, c:c + 1]
-        step = -np.linalg.solve(jac, gs[:, :, None])[:, :, 0]
-        alpha, pending = 1.0, np.ones(sel.size, dtype=bool)
-        for _ in range(12):  # halve the step until the residual decreases
-            cand = ys[pending] + alpha * step[pending]
-            gc = residual(cand, sel[pending])
-            better = size(gc, sel[pending]) < size(gs[pending], sel[pending])
-            idx = np.flatnonzero(pending)[better]
-            y[sel[idx]], g[sel[idx]] = cand[better], gc[better]
-            pending[idx] = False
-            if not pending.any():
+    y[:, :ns] += h[:, None] * elastic_rate
+    converged = np.zeros(y0.shape[0], dtype=bool)
+    last_jac = np.broadcast_to(np.eye(k), (y0.shape[0], k, k)).copy()
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        g = residual(y, every)
+        for _ in range(max_iter):
+            sel = np.flatnonzero(~converged)
+            if not sel.size:
                 break
-            alpha *= 0.5
-        if pending.all():
-            break  # no progress anywhere: accept (converged to round-off)
-    return y[:, :ns], y[:, ns:]
+            ys, gs = y[sel], g[sel]
+            jac = np.empty((sel.size, k, k))
+            for c in range(k):
+                dy = np.zeros_like(ys)
+                dy[:, c] = 1e-7 * scale[sel, c]
+                jac[:, :, c] = (residual(ys + dy, sel) - gs) / 1e-7
+            good = np.isfinite(jac).all(axis=(1, 2)) & np.isfinite(gs).all(axis=1)
+            last_jac[sel[good]] = jac[good]
+            step = np.zeros_like(ys)
+            if good.any():
+                try:
+                    step[good] = -np.linalg.solve(jac[good], gs[good][:, :, None])[:, :, 0]
+                except np.linalg.LinAlgError:
+                    good[:] = False
+            size0 = np.abs(gs).max(axis=1)
+            alpha = np.ones(sel.size)
+            pending = good.copy()
+            for _ in range(10):  # halve the Newton step until the residual decreases
+                if not pending.any():
+                    break
+                p = np.flatnonzero(pending)
+                cand = ys[p] + alpha[p, None] * step[p] * scale[sel[p]]
+                gc = residual(cand, sel[p])
+                better = np.abs(gc).max(axis=1) < size0[p]
+                better |= np.abs(alpha[p, None] * step[p]).max(axis=1) < tol
+                q = p[better]
+                y[sel[q]], g[sel[q]] = cand[better], gc[better]
+                pending[q] = False
+                alpha[p[~better]] *= 0.5
+            moved = np.abs(alpha[:, None] * step).max(axis=1)
+            converged[sel] = good & ~pending & ((moved < tol) | (np.abs(g[sel]).max(axis=1) < 1e-3 * tol))
+            stuck = ~good | pending
+            if stuck.all():
+                break
+    return y, converged & np.isfinite(y).all(axis=1), last_jac

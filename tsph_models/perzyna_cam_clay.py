@@ -35,8 +35,14 @@ class PerzynaCamClay:
     (about 0.04 pc for the default ratio 1e-3): tensile states below it are
     elastic, those above it flow back towards it, so the stress stays
     bounded and the source finite for any stress.  The flow there is very
-    stiff (it scales like ``(q/p_eff)^4``); the core integrates it
-    implicitly when needed (tsph_core/source.py).  ``pc`` is floored at
+    stiff (it scales like ``(q/p_eff)^4``, about 1e3 times the stiffness
+    beside the cut-off).  Why a cut-off: the modified Cam-Clay ellipse has
+    no strength at ``p = 0`` and its gradient carries ``1/p``, so without a
+    floor the source is unbounded as a state unloads through ``p = 0``,
+    which happens at free sides and in the unloading wake of the impact.
+    The core checks every explicit substep after the fact and integrates a
+    particle that enters the cut-off within a step implicitly, under error
+    control (tsph_core/source.py, docs/numerics.md).  ``pc`` is floored at
     ``1e-12 pc0`` in the overstress ratio.
     """
 
