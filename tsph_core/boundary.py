@@ -108,18 +108,28 @@ class BoundaryConditions:
         """P = sum over sides of  integral (sigma . n) . v  ds  (trapezoidal along each side).
 
         In W (1D, per unit cross-section: W/m^2 x m^2 = W per bar area) or
-        W/m (plane stress, per unit thickness).
+        W/m (plane stress, per unit thickness).  The terms
+        ``w_i n_a sigma_ca v_c`` are flattened once into index and weight
+        arrays (this runs twice a step).
         """
-        dim = velocity.shape[1]
-        power = 0.0
+        terms = self.__dict__.get("_power_terms")
+        if terms is None:
+            terms = self.__dict__["_power_terms"] = self._flatten_power(velocity.shape[1])
+        particle, component, stress_k, weight = terms
+        return float(np.dot(weight, stress[particle, stress_k] * velocity[particle, component]))
+
+    def _flatten_power(self, dim: int):
+        parts = []
         for idx, w, n in self.sides.values():
-            traction = np.zeros((idx.size, dim))
             for c in range(dim):
                 for a in range(dim):
                     if n[a] != 0.0:
-                        traction[:, c] += stress[idx, stress_index(c, a, dim)] * n[a]
-            power += float(np.sum(w * np.sum(traction * velocity[idx], axis=1)))
-        return power
+                        parts.append((idx, np.full(idx.size, c), np.full(idx.size, stress_index(c, a, dim)),
+                                      w * n[a]))
+        if not parts:
+            empty = np.zeros(0, dtype=int)
+            return empty, empty, empty, np.zeros(0)
+        return tuple(np.concatenate([p[k] for p in parts]) for k in range(4))
 
 
 def compile_boundary(
