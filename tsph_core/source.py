@@ -287,6 +287,8 @@ def adaptive_implicit(model, parameters, elastic, stress, state, elastic_rate, t
     n, ns = stress.shape
     y = np.concatenate([stress, state], axis=1)
     scale = _scales(stress, state, elastic_rate, tau, elastic)
+    # Newton's iterations stop three orders below the local error tolerance
+    newton = 1e-3 * rtol
     t = np.zeros(n)
     h = np.full(n, float(tau))
     todo = np.arange(n)
@@ -295,9 +297,10 @@ def adaptive_implicit(model, parameters, elastic, stress, state, elastic_rate, t
             break
         hs = np.minimum(h[todo], tau - t[todo])
         d, y0, g, sc = _take(elastic, todo), y[todo], elastic_rate[todo], scale[todo]
-        y_full, ok, _ = _implicit_euler(model, parameters, d, y0, g, hs, sc, ns)
-        y_half, ok1, _ = _implicit_euler(model, parameters, d, y0, g, 0.5 * hs, sc, ns)
-        y_half, ok2, jac = _implicit_euler(model, parameters, d, y_half, g, 0.5 * hs, sc, ns)
+        y_full, ok, _ = _implicit_euler(model, parameters, d, y0, g, hs, sc, ns, newton)
+        y_half, ok1, _ = _implicit_euler(model, parameters, d, y0, g, 0.5 * hs, sc, ns, newton)
+        y_half, ok2, jac = _implicit_euler(model, parameters, d, y_half, g, 0.5 * hs, sc, ns,
+                                            newton)
         ok &= ok1 & ok2
         with np.errstate(invalid="ignore", over="ignore"):
             diff = np.nan_to_num((y_half - y_full) / sc, nan=np.inf)
@@ -328,8 +331,13 @@ def _implicit_euler(model, parameters, elastic, y0, elastic_rate, h, scale, ns,
                     tol=1e-10, max_iter=30):
     r"""Backward Euler ``y = y0 + h F(y)`` per particle (``h`` an array), by Newton's
     method with a forward-difference Jacobian and step halving, from the
-    elastic trial state.  Returns ``(y, converged)``; ``converged`` is False
-    where the scaled Newton update did not fall below ``tol``."""
+    elastic trial state, until the scaled update is below ``tol``
+    (:func:`adaptive_implicit` passes ``1e-3 rtol``).  The Jacobian of a particle is kept from one
+    iteration to the next while its residual falls at least tenfold per
+    iteration, and rebuilt otherwise (a simplified Newton method: the same
+    converged solution, to ``tol``, for about a third of the source
+    evaluations).  Returns ``(y, converged, jacobian)``; ``converged`` is
+    False where the scaled Newton update did not fall below ``tol``."""
     k = y0.shape[1]
 
     def residual(y, sel):
@@ -342,6 +350,7 @@ def _implicit_euler(model, parameters, elastic, y0, elastic_rate, h, scale, ns,
     y[:, :ns] += h[:, None] * elastic_rate
     converged = np.zeros(y0.shape[0], dtype=bool)
     last_jac = np.broadcast_to(np.eye(k), (y0.shape[0], k, k)).copy()
+    fresh = np.zeros(y0.shape[0], dtype=bool)  # last_jac is usable
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         g = residual(y, every)
         for _ in range(max_iter):
@@ -349,13 +358,20 @@ def _implicit_euler(model, parameters, elastic, y0, elastic_rate, h, scale, ns,
             if not sel.size:
                 break
             ys, gs = y[sel], g[sel]
-            jac = np.empty((sel.size, k, k))
-            for c in range(k):
-                dy = np.zeros_like(ys)
-                dy[:, c] = 1e-7 * scale[sel, c]
-                jac[:, :, c] = (residual(ys + dy, sel) - gs) / 1e-7
-            good = np.isfinite(jac).all(axis=(1, 2)) & np.isfinite(gs).all(axis=1)
-            last_jac[sel[good]] = jac[good]
+            build = np.flatnonzero(~fresh[sel])
+            if build.size:
+                jb = np.empty((build.size, k, k))
+                for c in range(k):
+                    dy = np.zeros_like(ys[build])
+                    dy[:, c] = 1e-7 * scale[sel[build], c]
+                    jb[:, :, c] = (residual(ys[build] + dy, sel[build]) - gs[build]) / 1e-7
+                ok_b = np.isfinite(jb).all(axis=(1, 2))
+                last_jac[sel[build[ok_b]]] = jb[ok_b]
+                fresh[sel[build]] = ok_b
+            jac = last_jac[sel]
+            built_now = np.zeros(sel.size, dtype=bool)
+            built_now[build] = True
+            good = fresh[sel] & np.isfinite(gs).all(axis=1)
             step = np.zeros_like(ys)
             if good.any():
                 try:
@@ -378,8 +394,13 @@ def _implicit_euler(model, parameters, elastic, y0, elastic_rate, h, scale, ns,
                 pending[q] = False
                 alpha[p[~better]] *= 0.5
             moved = np.abs(alpha[:, None] * step).max(axis=1)
+            # keep a Jacobian only while it gives a full step that cuts the
+            # residual tenfold
+            fresh[sel] &= ~pending & (alpha == 1.0) & (np.abs(g[sel]).max(axis=1) <= 0.1 * size0)
             converged[sel] = good & ~pending & ((moved < tol) | (np.abs(g[sel]).max(axis=1) < 1e-3 * tol))
-            stuck = ~good | pending
+            # a particle is stuck when even a Jacobian built at its current
+            # state gives no descent; one with a kept Jacobian tries again
+            stuck = (~good | pending) & built_now
             if stuck.all():
                 break
     return y, converged & np.isfinite(y).all(axis=1), last_jac
