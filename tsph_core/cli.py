@@ -107,7 +107,23 @@ def cmd_run(args) -> int:
         balance = stored / e["external_work"] if e["external_work"] else float("nan")
         print(f"wrote {out}: {wall:.2f} s wall, {sim.n_steps * sim.real.n / wall:.3g} "
               f"particle-steps/s; (kinetic + strain + dissipated) / external work = {balance:.4f}")
+    _warn_spurious(sim)
     return 0
+
+
+#: spurious-mode energy above this fraction of the strain energy is reported
+SPURIOUS_WARNING = 0.01
+
+
+def _warn_spurious(sim) -> None:
+    """Warn (on stderr, whatever --quiet says) when the energy in the patterns
+    the virtual particles cannot see exceeds 1 % of the strain energy."""
+    spurious, strain = sim.spurious_energy(), sim.energy()["strain"]
+    if strain > 0 and spurious > SPURIOUS_WARNING * strain:
+        print(f"tsph: warning: spurious-mode energy (checkerboard and odd-even lattice "
+              f"patterns) is {spurious / strain:.3g} of the strain energy at the end, above "
+              f"{SPURIOUS_WARNING:g}: fields next to fixed/free corners are not to be trusted "
+              f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
 
 
 def cmd_check(args) -> int:

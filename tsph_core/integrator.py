@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import source
+from . import hourglass, source
 from .boundary import BoundaryConditions
 from .operators import csr_max
 from .scene import Scene
@@ -75,13 +75,17 @@ class Numerics:
 
     #: filter strength eps applied in each step (the case file's
     #: ``filter_strength`` times the Courant number)
-    filter_eps: float = 0.05
+    filter_eps: float = 0.025
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
     #: "split" (Strang splitting, default) or "taylor" (the seed's in-step source)
     source_coupling: str = "split"
     #: order of the filter's dissipation: 4 (default) or 6, 8, ... (studies only)
     filter_order: int = 4
+    #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`), studies only:
+    #: it grows 1e-5 to 1e-4 per step with a prescribed-velocity side
+    #: (docs/numerics.md), so the case file does not offer it; 0 is off
+    hourglass: float = 0.0
 
 
 class TaylorIntegrator:
@@ -113,20 +117,49 @@ class TaylorIntegrator:
         #: particles above yield in it (zero for a model without a source)
         self.dissipated = 0.0
         self.active_fraction = 0.0
+        #: external work done on the body in the last step (see :meth:`step`)
+        self.work = 0.0
+        #: total (engineering) strain rate of the last step at the real
+        #: particles, from the step-2 velocity gradient [1/s]
+        self.strain_rate = np.zeros((scene.real.n, elastic.shape[0]))
         #: held-stress pattern -> its reduced stiffness (held_stiffness), built once
         self._held: dict[bytes, np.ndarray] = {}
+        #: P-wave speed [m/s], the scale of the hourglass stiffness
+        self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
+        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume)
 
-    def step(self, t, dt, velocity, stress, state):
-        """Advance in place from t to t + dt."""
+    def step(self, t, dt, velocity, stress, state, displacement=None):
+        """Advance in place from t to t + dt.
+
+        ``displacement`` (real particles, at t) feeds the hourglass control;
+        the caller advances it (trapezoidal rule) with the old and new
+        velocity.  ``None`` means zero.
+
+        The boundary power ``P = sum_sides (sigma . n) . v``
+        (:meth:`BoundaryConditions.external_power`) is sampled at the step
+        ends, after the relaxations, where the split solution approximates the
+        exact one to second order; ``self.work = dt/2 (P^n + P^{n+1})`` is then
+        a second-order estimate of the work the boundary does (6.7e-6 of the
+        exact work on the homogeneous block of tests/test_coupling.py).  The
+        power during the elastic update differs: its boundary traction has
+        not relaxed, and in stiff cases (the tension cut-off) the body takes
+        more work than the boundary gives, which the energy balance then
+        shows (docs/numerics.md).
+        """
+        power = self.boundary.external_power
+        if displacement is None:
+            displacement = np.zeros_like(velocity)
+        p0 = power(velocity, stress)
         if self.model is not None and self.numerics.source_coupling == "split":
-            self._split_step(t, dt, velocity, stress, state)
+            self._split_step(t, dt, velocity, stress, state, displacement)
         else:
-            self._taylor_step(t, dt, velocity, stress, state, self.model)
+            self._taylor_step(t, dt, velocity, stress, state, displacement, self.model)
+        self.work = 0.5 * dt * (p0 + power(velocity, stress))
 
-    def _split_step(self, t, dt, velocity, stress, state):
+    def _split_step(self, t, dt, velocity, stress, state, displacement):
         """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""
         first = self._relax(t, stress, state, 0.5 * dt)
-        self._taylor_step(t, dt, velocity, stress, state, None)
+        self._taylor_step(t, dt, velocity, stress, state, displacement, None)
         second = self._relax(t + dt, stress, state, 0.5 * dt)
         # a non-zero prescribed stress is not held by the relaxation: impose it again
         self.boundary.impose(t + dt, velocity, stress)
@@ -162,15 +195,22 @@ class TaylorIntegrator:
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 
-    def _taylor_step(self, t, dt, velocity, stress, state, model):
+    def _taylor_step(self, t, dt, velocity, stress, state, displacement, model):
         """The two steps of seed eqs. 10-13, with the source inside them
-        unless ``model`` is None."""
+        unless ``model`` is None, and the hourglass force at the midpoint
+        displacement ``u^n + dt/2 v^n``."""
         sc, dim = self.scene, self.dim
+        kappa = self.numerics.hourglass
+        if kappa:
+            u_mid = displacement + 0.5 * dt * velocity
         u = np.concatenate([velocity, stress], axis=1)
         # step 1: real (t^n) -> virtual (t^{n+1/2}); seed eqs. 10, 12
         u_v = sc.rv.interpolate(u)
         g = sc.rv.gradient(u)
         v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
+        if kappa:  # the hourglass acceleration at t^n enters the half step too
+            a_hg = self.hourglass.acceleration(displacement, kappa, self.wave_speed, sc.spacing)
+            v_half += 0.5 * dt * sc.rv.interpolate(a_hg)
         rate = strain_rate(g[:, :dim])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
@@ -184,7 +224,10 @@ class TaylorIntegrator:
         if self.numerics.boundary_closure:
             self.boundary.closed_gradient(t + 0.5 * dt, u_half, g)
         rate = strain_rate(g[:, :dim])
+        self.strain_rate = rate
         velocity += (dt / self.density) * stress_divergence(g[:, dim:])
+        if kappa:
+            velocity += dt * self.hourglass.acceleration(u_mid, kappa, self.wave_speed, sc.spacing)
         if model is None:
             stress += dt * rate @ self.elastic.T
         else:

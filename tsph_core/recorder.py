@@ -8,7 +8,8 @@ Three groups, each with an unlimited ``time`` dimension:
 * ``probes``  (time, probe): the same variables interpolated at points with
   the corrected kernel;
 * ``history`` (time): ``kinetic_energy``, ``strain_energy``,
-  ``external_work``, ``dt``, and for a model with a source
+  ``external_work``, ``dt``, ``spurious_energy`` (:func:`tsph_core.energy.spurious`),
+  and for a model with a source
   ``vp_dissipation``, ``active_fraction`` and ``max_<state>``.
 
 xarray creates the file and its metadata; appending along ``time`` uses the
@@ -78,6 +79,9 @@ def history_variables(sim) -> list[Variable]:
         Variable("external_work", e_units, f"work done by boundary tractions, {per}",
                  lambda s: s.external_work),
         Variable("dt", "s", "time step", lambda s: s.dt),
+        Variable("spurious_energy", e_units,
+                 f"energy in the checkerboard and odd-even lattice patterns, {per}",
+                 lambda s: s.spurious_energy()),
     ]
     if sim.model.has_source:
         out += [

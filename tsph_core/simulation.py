@@ -113,6 +113,10 @@ class Simulation:
         )
         #: displacement from the reference configuration [m] (trapezoidal in time)
         self.displacement = np.zeros((n, dim))
+        #: total engineering strain from the reference configuration, the time
+        #: integral of the step-2 strain rate (for the hourglass strain of
+        #: :func:`tsph_core.energy.spurious`) [-]
+        self.strain = np.zeros((n, self.elastic.shape[0]))
         #: viscoplastic work dissipated so far (0 for a model without a source)
         self.vp_dissipation = 0.0
         #: fraction of particles above their yield surface in the last step
@@ -124,7 +128,6 @@ class Simulation:
         self.step_count = 0
         self.external_work = 0.0
         self.boundary.impose(0.0, self.real.velocity, self.real.stress)
-        self._power = self.boundary.external_power(self.real.velocity, self.real.stress)
 
     def step(self, k: int = 1) -> None:
         """Advance ``k`` steps of size ``dt``.
@@ -133,17 +136,18 @@ class Simulation:
         r = self.real
         for _ in range(k):
             v_old = r.velocity.copy()
-            self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state)
+            self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state,
+                                 self.displacement)
             self.step_count += 1
             self.time = self.step_count * self.dt
             self._check()
             self.displacement += 0.5 * self.dt * (v_old + r.velocity)
+            self.strain += self.dt * self.integrator.strain_rate
             self.vp_dissipation += self.integrator.dissipated
             self.active_fraction = self.integrator.active_fraction
-            power = self.boundary.external_power(r.velocity, r.stress)
-            # external work: trapezoidal rule in time of the boundary power
-            self.external_work += 0.5 * self.dt * (self._power + power)
-            self._power = power
+            # trapezoidal rule in time of the boundary power over the update
+            # that moves the body (TaylorIntegrator.step)
+            self.external_work += self.integrator.work
 
     def energy(self) -> dict[str, float]:
         """Kinetic and strain energy and external work so far, in J (1D: J/m^2; 2D: J/m)."""
@@ -153,6 +157,14 @@ class Simulation:
             "strain": energy.strain(r.volume, self.compliance, r.stress),
             "external_work": self.external_work,
         }
+
+    def spurious_energy(self) -> float:
+        """Energy in the patterns the virtual particles cannot see (checkerboard,
+        odd-even lines) [J/m in 2D]: :func:`tsph_core.energy.spurious`."""
+        r = self.real
+        return energy.spurious(self.integrator.hourglass, self.scene.rv, self.scene.virtual.volume,
+                               self.density, self.elastic, r.velocity, r.stress,
+                               self.displacement, self.strain)
 
     def _check(self) -> None:
         r = self.real

@@ -11,20 +11,32 @@ import numpy as np
 
 
 def step_matrix(sim) -> np.ndarray:
-    """Dense one-step matrix over U = (velocity, stress) on the real particles.
+    """Dense one-step matrix over U = (velocity, stress) on the real particles,
+    and the displacement as well when the hourglass control is on.
 
-    Unknowns are ordered particle-major: ``U.reshape(n, dim + nstress)``.
-    The response to zero data is subtracted, so inhomogeneous boundary
-    values do not enter.  Cost: ``n (dim + nstress) + 1`` steps.
+    Unknowns are ordered particle-major: ``U.reshape(n, dim + nstress)``, or
+    ``U.reshape(n, 2 dim + nstress)`` with the displacement last (which the
+    hourglass control reads; the step advances it by the trapezoidal rule,
+    as :meth:`Simulation.step` does).  Without the control the displacement
+    is a pure accumulator with eigenvalue exactly 1, which would only hide
+    the damping of the other modes, so it is left out.  The response to zero
+    data is subtracted, so inhomogeneous boundary values do not enter.
+    Cost: one step per unknown, plus one.
     """
     r = sim.real
     n, dim = r.velocity.shape
-    nc = dim + r.stress.shape[1]
+    ns = r.stress.shape[1]
+    with_u = bool(sim.integrator.numerics.hourglass)
+    nc = dim + ns + (dim if with_u else 0)
 
     def apply(u):
-        v, s = u[:, :dim].copy(), u[:, dim:].copy()
-        sim.integrator.step(sim.time, sim.dt, v, s, r.state.copy())
-        return np.concatenate([v, s], axis=1).ravel()
+        v, s = u[:, :dim].copy(), u[:, dim:dim + ns].copy()
+        d = u[:, dim + ns:].copy() if with_u else None
+        v0 = v.copy()
+        sim.integrator.step(sim.time, sim.dt, v, s, r.state.copy(), d)
+        if not with_u:
+            return np.concatenate([v, s], axis=1).ravel()
+        return np.concatenate([v, s, d + 0.5 * sim.dt * (v0 + v)], axis=1).ravel()
 
     base = apply(np.zeros((n, nc)))
     a = np.empty((n * nc, n * nc))

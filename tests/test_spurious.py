@@ -1,0 +1,99 @@
+"""The spurious-mode energy (tsph_core.energy.spurious) of [accuracy] item 2.
+
+It must vanish for the fields the scheme represents exactly (linear ones),
+see the odd-even pattern along a free side that the virtual particles
+cannot see, and drive the run summary's warning.
+"""
+import numpy as np
+
+import tsph_core as tsph
+from tsph_core import cli
+
+from setups import boundary_set, elastic_case
+
+N = 13
+
+
+def _sim(**numerics):
+    return tsph.Simulation(elastic_case(2, boundary_set("base_top", 2), n=N, **numerics))
+
+
+def _set_displacement(sim, ux, uy, exx, eyy, gxy):
+    sim.displacement[:] = np.column_stack([ux, uy])
+    sim.strain[:] = np.column_stack([exx, eyy, gxy])
+
+
+def _free_column_zigzag(sim, amplitude):
+    """``amplitude * (-1)^j`` on the free side x = 1, zero elsewhere."""
+    x, y = sim.real.x.T
+    j = np.rint(y * (N - 1)).astype(int)
+    return np.where(np.isclose(x, 1.0), amplitude * (-1.0) ** j, 0.0)
+
+
+def test_spurious_energy_vanishes_for_linear_fields():
+    sim = _sim()
+    x, y = sim.real.x.T
+    r = sim.real
+    r.velocity[:] = np.column_stack([0.3 + 0.2 * x - 0.1 * y, -0.4 * x + 0.5 * y])
+    r.stress[:] = np.column_stack([1 + x, 2 - y, 0.5 * x + 0.3 * y])
+    # u = (a x + b y, c x + e y), strain (u_x,x, u_y,y, u_x,y + u_y,x)
+    a, b, c, e = 1e-3, -2e-3, 5e-4, 3e-3
+    _set_displacement(sim, a * x + b * y, c * x + e * y, np.full_like(x, a), np.full_like(x, e),
+                      np.full_like(x, b + c))
+    en = sim.energy()
+    assert sim.spurious_energy() <= 1e-24 * (en["kinetic"] + en["strain"]) + 1e-30
+
+
+def test_spurious_energy_sees_the_free_side_odd_even_pattern():
+    """A zig-zag displacement of the free column has no stress (no other
+    energy sees it) but a full hourglass strain; a smooth displacement of the
+    same amplitude with its own strain has almost none."""
+    sim = _sim()
+    x, y = sim.real.x.T
+    amp, d = 1e-3, 1.0 / (N - 1)
+    _set_displacement(sim, _free_column_zigzag(sim, amp), 0 * x, 0 * x, 0 * x, 0 * x)
+    zigzag = sim.spurious_energy()
+    # u_x = amp * y^2 (smooth, quadratic): strain (0, 0, 2 amp y)
+    _set_displacement(sim, amp * y**2, 0 * x, 0 * x, 0 * x, 2 * amp * y)
+    smooth = sim.spurious_energy()
+    # the zig-zag's virtual-particle gradient is about amp / d over a strip of
+    # width d along the side: energy of order 1/2 E (amp/d)^2 * d * height
+    scale = 0.5 * 1.0 * (amp / d) ** 2 * d * 1.0
+    assert 0.05 * scale < zigzag < 2 * scale
+    assert smooth < 1e-3 * zigzag
+
+
+def test_injected_free_side_velocity_zigzag_is_damped():
+    """[accuracy] acceptance 4, second part: the odd-even velocity pattern on
+    the free side (which then also leaves a displacement pattern) loses its
+    energy; the spurious kinetic and stress part falls more than 100-fold."""
+    sim = _sim()
+    r = sim.real
+    r.velocity[:, 0] = _free_column_zigzag(sim, 1e-3)
+    sim.boundary.impose(0.0, r.velocity, r.stress)
+    hg = sim.integrator.hourglass
+
+    def pattern_energy():
+        v, s = hg.modes(r.velocity), hg.modes(r.stress)
+        return float(np.sum(hg.volume * (np.sum(v**2, 1) + np.sum(s**2, 1))))
+
+    e0 = pattern_energy()
+    total0 = sim.energy()["kinetic"]
+    sim.step(1000)
+    e = sim.energy()
+    assert pattern_energy() < 1e-2 * e0
+    assert e["kinetic"] + e["strain"] < 1e-2 * total0
+
+
+def test_run_summary_warns_above_one_percent(capsys):
+    sim = _sim()
+    cli._warn_spurious(sim)  # nothing at rest
+    assert capsys.readouterr().err == ""
+    x, y = sim.real.x.T
+    r = sim.real
+    # a smooth stressed state plus a free-side zig-zag displacement
+    r.stress[:] = np.column_stack([0 * x, -1e-3 * (1 + y), 0 * x])
+    _set_displacement(sim, _free_column_zigzag(sim, 1e-3), 0 * x, 0 * x, 0 * x, 0 * x)
+    cli._warn_spurious(sim)
+    err = capsys.readouterr().err
+    assert "spurious-mode energy" in err and "warning" in err
