@@ -4,7 +4,8 @@ For each variant prints (kinetic + strain + dissipation) / external work at
 0.1 s, the share of the external work removed by the filter, the rest
 ("other": the scheme's own dissipation and the boundary imposition), and
 the energy fraction of the part of the solution the virtual particles do
-not see, |(I - P) u|^2 / |u|^2 (the checkerboard family).  Writes
+not see, |(I - P) u|^2 / |u|^2 (the checkerboard family), and the
+spurious-mode energy (tsph_core.energy.spurious) over the strain energy.  Writes
 benchmarks/results/energy_balance.json.
 
     python benchmarks/energy_balance.py [--quick]
@@ -26,11 +27,12 @@ from tsph_core import integrator
 ROOT = Path(__file__).parents[1]
 #: (label, example, numerics overrides, time overrides, geometry overrides)
 VARIANTS = [
-    ("default: split, filter 0.1 (eps 0.05)", "half", {}, {}, {}),
+    ("default: split, filter 0.05 (eps 0.025)", "half", {}, {}, {}),
+    ("split, filter 0.1 (previous default)", "half", {"filter_strength": 0.1}, {}, {}),
     ("split, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
     ("split, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
     ("split, no filter", "half", {"filter_strength": 0.0}, {}, {}),
-    ("taylor, filter 0.1", "half", {"source_coupling": "taylor"}, {}, {}),
+    ("taylor, filter 0.05", "half", {"source_coupling": "taylor"}, {}, {}),
     ("taylor, filter 0.6 (previous default)", "half",
      {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
     ("default, cfl 0.2", "half", {}, {"cfl": 0.2}, {}),
@@ -78,7 +80,8 @@ def run(example, numerics, time_, geometry):
             "other_loss": 1 - balance - removed[0] / w,
             "dissipation_share": sim.vp_dissipation / w, "external_work": w,
             "max_ebar_vp": float(sim.real.state[:, -1].max()),
-            "unseen_energy_fraction": energy(d) / energy(u), "wall_s": wall}
+            "unseen_energy_fraction": energy(d) / energy(u),
+            "spurious_to_strain": sim.spurious_energy() / e["strain"], "wall_s": wall}
 
 
 def main():
@@ -87,7 +90,7 @@ def main():
     a = ap.parse_args()
     rows = []
     print(f"{'variant':<40} {'balance':>8} {'filter':>7} {'other':>7} {'D/W':>6} "
-          f"{'|(I-P)u|^2':>11} {'wall [s]':>8}")
+          f"{'|(I-P)u|^2':>11} {'spur./U':>8} {'wall [s]':>8}")
     for name, example, numerics, time_, geometry in VARIANTS:
         if a.quick and (example != "half" or geometry):
             continue
@@ -96,7 +99,7 @@ def main():
                      "geometry": geometry, **r})
         print(f"{name:<40} {r['balance']:>8.3f} {r['filter_loss']:>7.3f} {r['other_loss']:>7.3f} "
               f"{r['dissipation_share']:>6.3f} {r['unseen_energy_fraction']:>11.2e} "
-              f"{r['wall_s']:>8.1f}", flush=True)
+              f"{r['spurious_to_strain']:>8.2g} {r['wall_s']:>8.1f}", flush=True)
     out = ROOT / "benchmarks" / "results" / "energy_balance.json"
     out.write_text(json.dumps(rows, indent=1))
 
