@@ -120,9 +120,10 @@ def _soil_variant(nx, gamma, n_exp, cfl):
     return tsph.Simulation(tsph.Case.model_validate(data))
 
 
-# The work and energy are sums over discrete steps: even linear elasticity on
-# this 11 x 21 lattice at cfl 0.9 balances to 1.0006 (filter 0.05) and 1.0016
-# (filter off), so a balance may exceed 1 by that much without any energy
+# The work and energy are sums over discrete steps: linear elasticity on this
+# 11 x 21 lattice at cfl 0.9 balances to 1.0016 with the filter off (0.9993
+# with the default filter, 1.0006 with filter 0.05, where this Cam-Clay run
+# gave 1.00009), so a balance may exceed 1 by that much without any energy
 # being created.
 ACCOUNTING_ERROR = 2e-3
 

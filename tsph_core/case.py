@@ -131,10 +131,10 @@ class Numerics(_Strict):
         default=1.0, ge=0.8, le=1.5,
         description="smoothing length h = h_factor * spacing [-]; support is 2h.  Only 1.0 "
         "is measured stable for every boundary set and cfl with the default filter (1.2 "
-        "grows about 5.8e-5 per step in 1D at cfl 0.1; docs/numerics.md)",
+        "grows about 1.5e-5 per step in 1D at cfl 0.1; docs/numerics.md)",
     )
     filter_strength: float = Field(
-        default=0.05, ge=0.0, le=1.0,
+        default=0.1, ge=0.0, le=1.0,
         description="strength of the fourth-order filter per unit Courant number: each "
         "step applies eps = filter_strength * c dt / spacing, so that its dissipation per "
         "unit time does not depend on dt [-]",

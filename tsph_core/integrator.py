@@ -75,7 +75,7 @@ class Numerics:
 
     #: filter strength eps applied in each step (the case file's
     #: ``filter_strength`` times the Courant number)
-    filter_eps: float = 0.025
+    filter_eps: float = 0.05
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
     #: "split" (Strang splitting, default) or "taylor" (the seed's in-step source)
