@@ -27,12 +27,12 @@ from tsph_core import integrator
 ROOT = Path(__file__).parents[1]
 #: (label, example, numerics overrides, time overrides, geometry overrides)
 VARIANTS = [
-    ("default: split, filter 0.05 (eps 0.025)", "half", {}, {}, {}),
-    ("split, filter 0.1 (previous default)", "half", {"filter_strength": 0.1}, {}, {}),
+    ("default: split, filter 0.1 (eps 0.05)", "half", {}, {}, {}),
+    ("split, filter 0.05 (eps 0.025)", "half", {"filter_strength": 0.05}, {}, {}),
     ("split, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
     ("split, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
     ("split, no filter", "half", {"filter_strength": 0.0}, {}, {}),
-    ("taylor, filter 0.05", "half", {"source_coupling": "taylor"}, {}, {}),
+    ("taylor, filter 0.1", "half", {"source_coupling": "taylor"}, {}, {}),
     ("taylor, filter 0.6 (previous default)", "half",
      {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
     ("default, cfl 0.2", "half", {}, {"cfl": 0.2}, {}),

@@ -1,0 +1,67 @@
+"""tsph against the independent finite-element oracle (issue 9 item 4).
+
+The elastic half soil sample under a C^2-smooth load (benchmarks/fe_reference.py
+builds both runs; its tables have the larger lattices).  What holds is
+asserted here: the field away from the two singular corners, and that the
+spurious-mode energy does not flag the FE solution.  What does not hold yet
+(the free-side column next to the corners, issue 9 acceptance 1) is in
+docs/numerics.md with its numbers.
+"""
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+from tsph_core import energy
+
+import fe_oracle as fo
+from fe_reference import fe_boundary, rms, tsph_case
+
+T = 0.1
+MAT = {"density": 2000.0, "E": 8e7, "nu": 0.3}
+
+
+@pytest.fixture(scope="module")
+def pair():
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, T))
+    sim.advance()
+    # FE: 20 x 40 Q9 elements, whose 41 x 81 nodes include every particle
+    fe = fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=(T,), **MAT)
+    return sim, fe
+
+
+def test_field_away_from_the_corners_matches_fe(pair):
+    sim, fe = pair
+    pts = sim.real.x
+    x, y = pts.T
+    far = (np.hypot(x - 0.5, y) > 0.1) & (np.hypot(x - 0.5, y - 1.0) > 0.1)
+    off = (np.hypot(x - 0.5, y) > 0.05) & (np.hypot(x - 0.5, y - 1.0) > 0.05)
+    u_fe, v_fe, s_fe = fe.displacement_at(pts, 0), fe.velocity_at(pts, 0), fe.stress_at(pts, 0)
+    # measured 0.033, 0.0038 and 0.0087; the corner column alone makes the
+    # all-particle u_x error 0.20 (benchmarks/results/fe_reference.txt)
+    assert rms(sim.displacement[:, 0], u_fe[:, 0], far) < 0.045
+    assert rms(sim.real.velocity[:, 1], v_fe[:, 1], far) < 0.005
+    assert rms(sim.real.stress[:, 1], s_fe[:, 1], off) < 0.015
+    # the loading: the top has moved by the integral of the smooth ramp
+    top = np.isclose(y, 1.0)
+    # int_0^T v_y dt: the smootherstep over t0 = 0.05 s averages 1/2 [m]
+    drop = -(0.05 / 2 + (T - 0.05))
+    assert sim.displacement[top, 1] == pytest.approx(drop, rel=1e-3)
+    assert u_fe[top, 1] == pytest.approx(drop, rel=1e-3)
+
+
+def test_spurious_energy_does_not_flag_the_fe_solution(pair):
+    """The FE fields, sampled at the particles and given to the same measure,
+    carry almost no spurious-mode energy: what it reports for tsph is tsph's."""
+    sim, fe = pair
+    pts = sim.real.x
+    s_fe = fe.stress_at(pts, 0)
+    strain = np.linalg.solve(sim.elastic, s_fe.T).T
+    args = (sim.integrator.hourglass, sim.scene.rv, sim.scene.virtual.volume, sim.density,
+            sim.elastic)
+    fe_spurious = energy.spurious(*args, fe.velocity_at(pts, 0), s_fe, fe.displacement_at(pts, 0),
+                                  strain)
+    fe_strain = 0.5 * np.sum(sim.real.volume * np.einsum("ik,kl,il->i", s_fe,
+                                                         np.linalg.inv(sim.elastic), s_fe))
+    # measured 6.9e-4 of the strain energy, and tsph 240 times the FE value
+    assert fe_spurious < 2e-3 * fe_strain
+    assert sim.spurious_energy() > 10 * fe_spurious
