@@ -38,7 +38,7 @@ def test_half_sample_pattern():
     assert sorted(round(b.start_y) for b in bands) == [0, 1]
 
 
-# row maxima lose accuracy for shallow bands: 37.2 deg is measured for a
+# row maxima lose accuracy for shallow bands: 34.8-37.1 deg is measured for a
 # 35 deg band (docs/paper.md), so the test covers 40 to 60 deg
 @pytest.mark.parametrize("angle", [40.0, 50.0, 60.0])
 def test_full_sample_pattern_four_bands(angle):

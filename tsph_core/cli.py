@@ -120,10 +120,12 @@ def _warn_spurious(sim) -> None:
     the virtual particles cannot see exceeds 1 % of the strain energy."""
     spurious, strain = sim.spurious_energy(), sim.energy()["strain"]
     if strain > 0 and spurious > SPURIOUS_WARNING * strain:
+        ratio = spurious / strain
+        size = f"{ratio:.3g} times" if ratio >= 1 else f"{100 * ratio:.2g} % of"
         print(f"tsph: warning: spurious-mode energy (checkerboard and odd-even lattice "
-              f"patterns) is {spurious / strain:.3g} of the strain energy at the end, above "
-              f"{SPURIOUS_WARNING:g}: fields next to fixed/free corners are not to be trusted "
-              f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
+              f"patterns) is {size} the strain energy at the end, above "
+              f"{100 * SPURIOUS_WARNING:g} %: fields next to fixed/free corners are not to be "
+              f"trusted (history/spurious_energy; docs/numerics.md)", file=sys.stderr)
 
 
 def cmd_check(args) -> int:

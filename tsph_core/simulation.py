@@ -145,8 +145,8 @@ class Simulation:
             self.strain += self.dt * self.integrator.strain_rate
             self.vp_dissipation += self.integrator.dissipated
             self.active_fraction = self.integrator.active_fraction
-            # trapezoidal rule in time of the boundary power over the update
-            # that moves the body (TaylorIntegrator.step)
+            # trapezoidal rule in time of the boundary power sampled at the
+            # step ends (TaylorIntegrator.step)
             self.external_work += self.integrator.work
 
     def energy(self) -> dict[str, float]:
