@@ -65,3 +65,24 @@ def test_spurious_energy_does_not_flag_the_fe_solution(pair):
     # measured 6.9e-4 of the strain energy, and tsph 240 times the FE value
     assert fe_spurious < 2e-3 * fe_strain
     assert sim.spurious_energy() > 10 * fe_spurious
+
+
+@pytest.mark.stress
+def test_gamma_2_bands_match_fe():
+    """Issue 9 acceptance 6, the part that holds (about 2 min): soil_half at
+    gamma = 2 1/s, 21 x 41, t = 0.1 s, against FE 20 x 40 Q9 elements.
+    Measured: inclinations 45.8 / 45.9 against 46.5 / 46.4 deg, band means
+    0.236 / 0.239 against 0.238 / 0.244.  Not asserted, because they do not
+    hold yet (docs/paper.md): the axis crossing of the upper band (0.037 m
+    off) and sigma_yy at two of three probes (3.1 and 3.7 % off)."""
+    from fe_reference import viscoplastic
+
+    r = viscoplastic(2.0, 21, 20)
+    tsph_bands, fe_bands = r["tsph"]["bands"], r["fe"]["bands"]
+    assert len(tsph_bands) == len(fe_bands) == 2
+    for k in range(2):  # both sorted by start, lower band first
+        assert abs(tsph_bands[k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.0
+        assert r["tsph"]["band_mean_ebar"][k] == pytest.approx(r["fe"]["band_mean_ebar"][k],
+                                                               rel=0.15)
+    # and the sample is loaded alike: sigma_yy at the probes within 5 %
+    np.testing.assert_allclose(r["syy_tsph"], r["syy_fe"], rtol=0.05)

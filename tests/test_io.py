@@ -200,3 +200,39 @@ def test_open_result_leaves_out_a_record_without_time(tmp_path):
     ds = tsph.open_result(out)["fields"].ds
     assert ds.sizes["time"] == complete
     assert np.isfinite(ds["velocity_x"].values).all() and np.isfinite(ds["time"].values).all()
+
+
+def test_source_that_cannot_be_integrated_exits_3_naming_the_particle(tmp_path, capsys,
+                                                                     monkeypatch):
+    """The implicit source integration gives up (here after 0 substeps, with
+    every yielding particle sent to it): exit 3, no traceback, the particle
+    named, the file readable (it used to be a RuntimeError traceback)."""
+    from tsph_core import source
+
+    monkeypatch.setattr(source, "IMPLICIT_ABOVE", 0.0)
+    monkeypatch.setattr(source, "MAX_IMPLICIT_SUBSTEPS", 0)
+    text = (ROOT / "examples" / "soil_half.toml").read_text()
+    text = text.replace("nx = 21", "nx = 11").replace("ny = 41", "ny = 21")
+    path = tmp_path / "stuck.toml"
+    path.write_text(text)
+    out = tmp_path / "stuck.nc"
+    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    import re
+    m = re.search(r"numerical blow-up at step (\d+), t = ([0-9.e+-]+) s: stress_xx \(viscoplastic "
+                  r"source not integrated in 0 implicit substeps\) = \S+ at real particle (\d+)", err)
+    assert m, err
+    step, particle = int(m.group(1)), int(m.group(3))
+    tree = tsph.open_result(out)
+    assert tree.attrs["status"] == "failed"
+    assert tree["history"].ds.sizes["time"] == step
+    # the particle named is one the source was integrating: with the same
+    # run through the API, it is above its yield surface in the state it
+    # failed from
+    sim = tsph.Simulation(tsph.load_case(path))
+    with pytest.raises(tsph.NumericalFailure) as info:
+        sim.advance()
+    assert info.value.step == step and info.value.particle == particle
+    i = [particle]
+    assert sim.model.active(sim.parameters, sim.real.stress[i], sim.real.state[i])[0]

@@ -170,7 +170,7 @@ def cmd_models(args) -> int:
 
 
 def cmd_point(args) -> int:
-    from . import registry
+    from . import registry, source
     from .point import material_point
 
     params = {}
@@ -191,6 +191,9 @@ def cmd_point(args) -> int:
         raise InputError(f"model {args.model!r}: {_validation_message(exc)}") from None
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    except source.SourceIntegrationError as exc:
+        print(f"tsph: numerical failure: {exc}", file=sys.stderr)
+        return 3
     if args.output:
         ds.to_netcdf(args.output, engine="netcdf4")
     names = [v for v in ds.data_vars if v != "substeps"]

@@ -127,6 +127,12 @@ class TaylorIntegrator:
         #: P-wave speed [m/s], the scale of the hourglass stiffness
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
         self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume)
+        #: for each virtual particle, the real particle with the largest
+        #: interpolation weight in it (to name a failing virtual particle)
+        rv = scene.rv
+        self._nearest_real = np.array([
+            rv.indices[a + np.argmax(np.abs(rv.interp[a:b]))] if b > a else 0
+            for a, b in zip(rv.indptr[:-1], rv.indptr[1:])], dtype=int)
 
     def step(self, t, dt, velocity, stress, state, displacement=None):
         """Advance in place from t to t + dt.
@@ -190,8 +196,11 @@ class TaylorIntegrator:
                 if key not in self._held:
                     self._held[key] = held_stiffness(D, pattern)
                 stiff[group.ravel() == g] = self._held[key]
-        stress[act], state[act] = source.relax(
-            m, prm, stiff, s0, state[act], tau, self.numerics.source_substep_limit)
+        try:
+            stress[act], state[act] = source.relax(
+                m, prm, stiff, s0, state[act], tau, self.numerics.source_substep_limit)
+        except source.SourceIntegrationError as exc:
+            raise exc.remap(act) from None
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 
@@ -257,9 +266,13 @@ class TaylorIntegrator:
             stiff = lam * tau > limit
             if stiff.any():
                 i = act[stiff]
-                s_half[i], q_half[i] = source.subcycle(
-                    m, prm, D, s_interp[i], q_interp[i], rate[i], tau,
-                    source.substeps(lam[stiff], tau, limit), method="euler")
+                try:
+                    s_half[i], q_half[i] = source.subcycle(
+                        m, prm, D, s_interp[i], q_interp[i], rate[i], tau,
+                        source.substeps(lam[stiff], tau, limit), method="euler")
+                except source.SourceIntegrationError as exc:
+                    # a virtual particle: name the nearest real one
+                    raise exc.remap(self._nearest_real[i]) from None
         return s_half, q_half
 
     def _correct_source(self, stress, state, rate, s_half, q_half, dt):
@@ -289,9 +302,12 @@ class TaylorIntegrator:
         stiff = np.flatnonzero(lam_r * dt > limit)
         if stiff.size:
             own = source.stiffness(m, prm, D, s_old[stiff], q_old[stiff])
-            stress[stiff], state[stiff] = source.subcycle(
-                m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
-                source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
+            try:
+                stress[stiff], state[stiff] = source.subcycle(
+                    m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
+                    source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
+            except source.SourceIntegrationError as exc:
+                raise exc.remap(stiff) from None
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
 
 

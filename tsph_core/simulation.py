@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import energy, scene as scene_mod
+from . import energy, scene as scene_mod, source
 from .boundary import compile_boundary
 from .case import Case, build_load
 from .integrator import Numerics, TaylorIntegrator
@@ -136,8 +136,14 @@ class Simulation:
         r = self.real
         for _ in range(k):
             v_old = r.velocity.copy()
-            self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state,
-                                 self.displacement)
+            try:
+                self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state,
+                                     self.displacement)
+            except source.SourceIntegrationError as exc:
+                i = int(exc.rows[0])
+                raise NumericalFailure(self.step_count + 1, self.time + self.dt, i,
+                                       f"stress_xx (viscoplastic source {exc.reason})",
+                                       float(r.stress[i, 0])) from None
             self.step_count += 1
             self.time = self.step_count * self.dt
             self._check()

@@ -61,6 +61,23 @@ POINT_RTOL = 1e-6
 MAX_IMPLICIT_SUBSTEPS = 2000
 
 
+class SourceIntegrationError(RuntimeError):
+    """The local ODE of some particles could not be integrated over the step.
+
+    ``rows`` indexes the particles in the arrays the raising function was
+    given; each caller maps it to its own indexing on the way up, so that
+    :class:`tsph_core.simulation.Simulation` can name the particle."""
+
+    def __init__(self, rows, reason):
+        self.rows = np.asarray(rows, dtype=int)
+        self.reason = reason
+        super().__init__(f"viscoplastic source: {self.rows.size} particle(s) {reason}")
+
+    def remap(self, index):
+        """The same failure, with ``rows`` taken through ``index`` (``index[rows]``)."""
+        return SourceIntegrationError(np.asarray(index)[self.rows], self.reason)
+
+
 def relaxation(model, parameters, elastic, stress, state):
     """``(D eps_dot_vp, state_rate, eps_dot_vp)`` for the given particles.
 
@@ -209,9 +226,12 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
         stress[idx], state[idx] = y[:, :ns], y[:, ns:]
         redo = np.concatenate([redo, idx[bad]])
     if redo.size:
-        stress[redo], state[redo] = adaptive_implicit(
-            model, parameters, _take(elastic, redo), stress0[redo], state0[redo],
-            elastic_rate[redo], tau, rtol)
+        try:
+            stress[redo], state[redo] = adaptive_implicit(
+                model, parameters, _take(elastic, redo), stress0[redo], state0[redo],
+                elastic_rate[redo], tau, rtol)
+        except SourceIntegrationError as exc:
+            raise exc.remap(redo) from None
     return stress, state
 
 
@@ -321,9 +341,8 @@ def adaptive_implicit(model, parameters, elastic, stress, state, elastic_rate, t
         finished = t[todo] >= tau * (1.0 - 1e-12)
         todo = todo[~finished]
     else:
-        raise RuntimeError(
-            f"viscoplastic source: {todo.size} particle(s) not integrated in "
-            f"{MAX_IMPLICIT_SUBSTEPS} implicit substeps")
+        raise SourceIntegrationError(
+            todo, f"not integrated in {MAX_IMPLICIT_SUBSTEPS} implicit substeps")
     return y[:, :ns], y[:, ns:]
 
 
