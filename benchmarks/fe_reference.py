@@ -16,9 +16,10 @@ Elastic part (issue 9 acceptance 1 and 3):
   and of sigma_yy over those farther than 0.05 m, with the observed rates
   between successive lattices.
 
-Viscoplastic part (``--gamma 2``, acceptance 6): the bands and sigma_yy
-probes of soil_half at gamma = 2 1/s, t = 0.1 s, tsph 21 x 41 against
-FE 20 x 40 elements (41 x 81 nodes).
+Viscoplastic part (``--gamma 2``, acceptance 6; ``--gamma 20``, the seed's
+case): the bands, sigma_yy probes, external work, dissipation, energy
+balance and the share of points in the tension cut-off of soil_half at
+t = 0.1 s, tsph 21 x 41 against FE 20 x 40 elements (41 x 81 nodes).
 
     python benchmarks/fe_reference.py [--lattices 21 41 81] [--fe-elements 80]
     python benchmarks/fe_reference.py --gamma 2
@@ -177,10 +178,26 @@ def viscoplastic(gamma, nx, fe_elements):
     e_f = fe.state_at(pts, 0)[:, names.index("ebar_vp")]
     out = {"gamma": gamma, "lattice": f"{nx} x {2 * nx - 1}", "fe_elements": fe_elements,
            "tsph_wall_s": wall, "fe_wall_s": fe_wall}
+
+    def cutoff(stress, state):
+        # share of the points in the Cam-Clay tension cut-off, p < p_min_ratio pc
+        p = -(stress[:, 0] + stress[:, 1]) / 3.0
+        return float(np.mean(p < prm.p_min_ratio * state[:, names.index("pc")]))
+
+    e = sim.energy()
+    out["tsph"] = {"external_work_J_per_m": e["external_work"],
+                   "dissipation_J_per_m": sim.vp_dissipation,
+                   "balance": (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"],
+                   "cutoff_fraction": cutoff(sim.real.stress, sim.real.state)}
+    en = fe.energy
+    out["fe"] = {"external_work_J_per_m": float(en.external_work[-1]),
+                 "dissipation_J_per_m": float(en.dissipation[-1]),
+                 "balance": float(en.balance()[-1]),
+                 "cutoff_fraction": cutoff(fe.stress[0], fe.state[0])}
     corner = (np.hypot(x - 0.5, y) < 0.1) | (np.hypot(x - 0.5, y - 1.0) < 0.1)
     for who, e in (("tsph", e_t), ("fe", e_f)):
         bands = find_bands(x, y, e)
-        out[who] = {"bands": [b.__dict__ for b in bands], "axis_y": [], "band_mean_ebar": []}
+        out[who].update({"bands": [b.__dict__ for b in bands], "axis_y": [], "band_mean_ebar": []})
         for b in bands:
             # the band's line through its start and end points, extended to the axis
             d = np.array([b.end_x - b.start_x, b.end_y - b.start_y])
