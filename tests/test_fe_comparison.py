@@ -55,13 +55,12 @@ def test_spurious_energy_does_not_flag_the_fe_solution(pair):
     sim, fe = pair
     pts = sim.real.x
     s_fe = fe.stress_at(pts, 0)
-    strain = np.linalg.solve(sim.elastic, s_fe.T).T
+    strain = s_fe @ sim.compliance.T  # elastic: eps = D^-1 sigma
     args = (sim.integrator.hourglass, sim.scene.rv, sim.scene.virtual.volume, sim.density,
-            sim.elastic)
+            sim.elastic, sim.compliance)
     fe_spurious = energy.spurious(*args, fe.velocity_at(pts, 0), s_fe, fe.displacement_at(pts, 0),
                                   strain)
-    fe_strain = 0.5 * np.sum(sim.real.volume * np.einsum("ik,kl,il->i", s_fe,
-                                                         np.linalg.inv(sim.elastic), s_fe))
+    fe_strain = energy.strain(sim.real.volume, sim.compliance, s_fe)
     # measured 6.9e-4 of the strain energy, and tsph 240 times the FE value
     assert fe_spurious < 2e-3 * fe_strain
     assert sim.spurious_energy() > 10 * fe_spurious

@@ -30,8 +30,8 @@ def checkerboard(nx: int, ny: int) -> np.ndarray:
 
 
 def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic: np.ndarray,
-             velocity: np.ndarray, stress: np.ndarray, displacement: np.ndarray,
-             strain: np.ndarray) -> float:
+             compliance: np.ndarray, velocity: np.ndarray, stress: np.ndarray,
+             displacement: np.ndarray, total_strain: np.ndarray) -> float:
     r"""Energy in the patterns the virtual particles cannot see [J/m in 2D].
 
     Two parts.  With ``H = I - N_vr N_rv`` (:mod:`tsph_core.hourglass`), the
@@ -44,8 +44,8 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
 
     at the virtual particles: the compact gradient of the displacement
     ``u`` minus the interpolated total strain ``eps`` that the real particles
-    carry (the time integral of the step-2 strain rate, plastic part
-    included).  Both are the total strain of the same motion, so ``e`` is
+    carry (``total_strain``, the time integral of the step-2 strain rate,
+    plastic part included).  Both are the total strain of the same motion, so ``e`` is
     ``O(d^2)`` for any smooth field, in a shear band as well as outside it;
     an odd-even displacement pattern along a line, which produces no stress
     and so appears in no other energy, has ``e`` of its full gradient.  Its
@@ -54,17 +54,14 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
     checkerboard displacement has ``G_rv u = 0`` and is measured through its
     velocity and stress only.
     """
-    v = hourglass.modes(velocity)
-    s = hourglass.modes(stress)
     vol = hourglass.volume
-    compliance = np.linalg.inv(elastic)
-    kin = density * np.sum(vol * np.sum(v**2, axis=1))
-    pattern = np.sum(vol * np.einsum("ik,kl,il->i", s, compliance, s))
+    patterns = (kinetic(vol, density, hourglass.modes(velocity))
+                + strain(vol, compliance, hourglass.modes(stress)))
     grad = rv.gradient(displacement)  # (n_virtual, dim, dim): du_c / dx_d
     if grad.shape[1] == 1:
         compact = grad[:, 0, :1]
     else:
         compact = np.column_stack([grad[:, 0, 0], grad[:, 1, 1], grad[:, 0, 1] + grad[:, 1, 0]])
-    e = compact - rv.interpolate(strain)
-    hg = np.sum(virtual_volume * np.einsum("ik,kl,il->i", e, elastic, e))
-    return 0.5 * float(kin + pattern + hg)
+    e = compact - rv.interpolate(total_strain)
+    # 1/2 sum_v V_v e . D e: the strain-energy quadrature with D for D^-1
+    return patterns + strain(virtual_volume, elastic, e)

@@ -60,11 +60,12 @@ def _matrix(op: Operator) -> sp.csr_matrix:
 
 @dataclass(frozen=True)
 class Hourglass:
-    """``H = I - N_vr N_rv`` and ``K = V^-1 H^T V H`` on the real particles (sparse)."""
+    """``H = I - N_vr N_rv`` and, when the control is on, ``K = V^-1 H^T V H``
+    on the real particles (sparse)."""
 
-    residual: sp.csr_matrix   # H
-    stiffness: sp.csr_matrix  # K
-    volume: np.ndarray        # V, real-particle volumes
+    residual: sp.csr_matrix           # H
+    stiffness: sp.csr_matrix | None   # K (None: control off)
+    volume: np.ndarray                # V, real-particle volumes
 
     def modes(self, f: np.ndarray) -> np.ndarray:
         """``H f``: the part of ``f`` (n, ncomp) the round trip does not reproduce."""
@@ -80,11 +81,12 @@ class Hourglass:
         return 0.5 * kappa * density * (c / d) ** 2 * float(np.sum(self.volume[:, None] * hu**2))
 
 
-def build(rv: Operator, vr: Operator, volume: np.ndarray) -> Hourglass:
+def build(rv: Operator, vr: Operator, volume: np.ndarray, stiffness: bool = True) -> Hourglass:
     """The hourglass operators of a scene from its step-1 (``rv``) and step-2
-    (``vr``) interpolations and the real-particle volumes (built once)."""
+    (``vr``) interpolations and the real-particle volumes (built once);
+    ``stiffness=False`` leaves out ``K``, which only the control uses."""
     n = volume.size
     h = (sp.identity(n, format="csr") - _matrix(vr) @ _matrix(rv)).tocsr()
     h.eliminate_zeros()
-    k = (sp.diags(1.0 / volume) @ h.T @ sp.diags(volume) @ h).tocsr()
+    k = (sp.diags(1.0 / volume) @ h.T @ sp.diags(volume) @ h).tocsr() if stiffness else None
     return Hourglass(h, k, np.asarray(volume, dtype=float))

@@ -117,8 +117,10 @@ class TaylorIntegrator:
         #: particles above yield in it (zero for a model without a source)
         self.dissipated = 0.0
         self.active_fraction = 0.0
-        #: external work done on the body in the last step (see :meth:`step`)
+        #: external work done on the body in the last step, and the boundary
+        #: power at its end (see :meth:`step`)
         self.work = 0.0
+        self.power_end = 0.0
         #: total (engineering) strain rate of the last step at the real
         #: particles, from the step-2 velocity gradient [1/s]
         self.strain_rate = np.zeros((scene.real.n, elastic.shape[0]))
@@ -126,20 +128,17 @@ class TaylorIntegrator:
         self._held: dict[bytes, np.ndarray] = {}
         #: P-wave speed [m/s], the scale of the hourglass stiffness
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
-        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume)
-        #: for each virtual particle, the real particle with the largest
-        #: interpolation weight in it (to name a failing virtual particle)
-        rv = scene.rv
-        self._nearest_real = np.array([
-            rv.indices[a + np.argmax(np.abs(rv.interp[a:b]))] if b > a else 0
-            for a, b in zip(rv.indptr[:-1], rv.indptr[1:])], dtype=int)
+        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume,
+                                         stiffness=bool(self.numerics.hourglass))
 
-    def step(self, t, dt, velocity, stress, state, displacement=None):
+    def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None):
         """Advance in place from t to t + dt.
 
         ``displacement`` (real particles, at t) feeds the hourglass control;
         the caller advances it (trapezoidal rule) with the old and new
-        velocity.  ``None`` means zero.
+        velocity.  ``None`` means zero.  ``power_start`` is the boundary power
+        of the fields as given, if the caller has it (the last step's
+        ``power_end``); ``None`` computes it.
 
         The boundary power ``P = sum_sides (sigma . n) . v``
         (:meth:`BoundaryConditions.external_power`) is sampled at the step
@@ -153,14 +152,15 @@ class TaylorIntegrator:
         shows (docs/numerics.md).
         """
         power = self.boundary.external_power
-        if displacement is None:
+        if displacement is None and self.numerics.hourglass:
             displacement = np.zeros_like(velocity)
-        p0 = power(velocity, stress)
+        p0 = power(velocity, stress) if power_start is None else power_start
         if self.model is not None and self.numerics.source_coupling == "split":
             self._split_step(t, dt, velocity, stress, state, displacement)
         else:
             self._taylor_step(t, dt, velocity, stress, state, displacement, self.model)
-        self.work = 0.5 * dt * (p0 + power(velocity, stress))
+        self.power_end = power(velocity, stress)
+        self.work = 0.5 * dt * (p0 + self.power_end)
 
     def _split_step(self, t, dt, velocity, stress, state, displacement):
         """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""
@@ -271,8 +271,11 @@ class TaylorIntegrator:
                         m, prm, D, s_interp[i], q_interp[i], rate[i], tau,
                         source.substeps(lam[stiff], tau, limit), method="euler")
                 except source.SourceIntegrationError as exc:
-                    # a virtual particle: name the nearest real one
-                    raise exc.remap(self._nearest_real[i]) from None
+                    # a virtual particle: name the real one it weighs most
+                    rv = sc.rv
+                    heaviest = [rv.indices[a + np.argmax(np.abs(rv.interp[a:b]))]
+                                for a, b in zip(rv.indptr[i], rv.indptr[i + 1])]
+                    raise exc.remap(heaviest) from None
         return s_half, q_half
 
     def _correct_source(self, stress, state, rate, s_half, q_half, dt):

@@ -128,6 +128,7 @@ class Simulation:
         self.step_count = 0
         self.external_work = 0.0
         self.boundary.impose(0.0, self.real.velocity, self.real.stress)
+        self._power = self.boundary.external_power(self.real.velocity, self.real.stress)
 
     def step(self, k: int = 1) -> None:
         """Advance ``k`` steps of size ``dt``.
@@ -138,7 +139,7 @@ class Simulation:
             v_old = r.velocity.copy()
             try:
                 self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state,
-                                     self.displacement)
+                                     self.displacement, self._power)
             except source.SourceIntegrationError as exc:
                 i = int(exc.rows[0])
                 raise NumericalFailure(self.step_count + 1, self.time + self.dt, i,
@@ -154,6 +155,7 @@ class Simulation:
             # trapezoidal rule in time of the boundary power sampled at the
             # step ends (TaylorIntegrator.step)
             self.external_work += self.integrator.work
+            self._power = self.integrator.power_end
 
     def energy(self) -> dict[str, float]:
         """Kinetic and strain energy and external work so far, in J (1D: J/m^2; 2D: J/m)."""
@@ -169,8 +171,8 @@ class Simulation:
         odd-even lines) [J/m in 2D]: :func:`tsph_core.energy.spurious`."""
         r = self.real
         return energy.spurious(self.integrator.hourglass, self.scene.rv, self.scene.virtual.volume,
-                               self.density, self.elastic, r.velocity, r.stress,
-                               self.displacement, self.strain)
+                               self.density, self.elastic, self.compliance, r.velocity,
+                               r.stress, self.displacement, self.strain)
 
     def _check(self) -> None:
         r = self.real
