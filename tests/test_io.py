@@ -161,26 +161,36 @@ def test_plot_field_and_probe(tmp_path):
     assert main(["plot", str(out), "--var", "nope"]) == 2
 
 
-def test_blow_up_exits_3_naming_step_time_particle_variable(tmp_path, capsys):
-    text = (ROOT / "examples" / "soil_elastic.toml").read_text()
-    text = text.replace('model = "linear_elastic"', 'model = "unstable_model:Unstable"')
-    path = tmp_path / "unstable.toml"
+def _failed_run(tmp_path, capsys, text, variable):
+    """Run the case ``text`` through the command line, expecting exit 3 with
+    no traceback and a message naming the step, time, ``variable`` (a regex)
+    and particle; the result file is marked failed and holds every step
+    before the failure.  Returns (step, time, particle, path, tree)."""
+    import re
+
+    path = tmp_path / "failing.toml"
     path.write_text(text)
-    out = tmp_path / "unstable.nc"
+    out = tmp_path / "failing.nc"
     assert main(["run", str(path), "-o", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    import re
-    m = re.search(r"numerical blow-up at step (\d+), t = ([0-9.e+-]+) s: (stress_\w+) = \S+ "
-                  r"at real particle (\d+)", err)
+    m = re.search(r"numerical blow-up at step (\d+), t = ([0-9.e+-]+) s: " + variable
+                  + r" = \S+ at real particle (\d+)", err)
     assert m, err
-    step, t = int(m.group(1)), float(m.group(2))
+    step, t, particle = int(m.group(1)), float(m.group(2)), int(m.group(3))
     tree = tsph.open_result(out)
     assert tree.attrs["status"] == "failed"
     hist = tree["history"].ds
     # everything up to the step before the failure is in the file
     assert hist.sizes["time"] == step
     assert float(hist["time"][-1]) < t
+    return step, t, particle, path, tree
+
+
+def test_blow_up_exits_3_naming_step_time_particle_variable(tmp_path, capsys):
+    text = (ROOT / "examples" / "soil_elastic.toml").read_text()
+    text = text.replace('model = "linear_elastic"', 'model = "unstable_model:Unstable"')
+    *_, tree = _failed_run(tmp_path, capsys, text, r"stress_\w+")
     assert np.isfinite(tree["fields"].ds["stress_yy"].values).all()
 
 
@@ -213,20 +223,9 @@ def test_source_that_cannot_be_integrated_exits_3_naming_the_particle(tmp_path, 
     monkeypatch.setattr(source, "MAX_IMPLICIT_SUBSTEPS", 0)
     text = (ROOT / "examples" / "soil_half.toml").read_text()
     text = text.replace("nx = 21", "nx = 11").replace("ny = 41", "ny = 21")
-    path = tmp_path / "stuck.toml"
-    path.write_text(text)
-    out = tmp_path / "stuck.nc"
-    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 3
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    import re
-    m = re.search(r"numerical blow-up at step (\d+), t = ([0-9.e+-]+) s: stress_xx \(viscoplastic "
-                  r"source not integrated in 0 implicit substeps\) = \S+ at real particle (\d+)", err)
-    assert m, err
-    step, particle = int(m.group(1)), int(m.group(3))
-    tree = tsph.open_result(out)
-    assert tree.attrs["status"] == "failed"
-    assert tree["history"].ds.sizes["time"] == step
+    step, _, particle, path, _ = _failed_run(
+        tmp_path, capsys, text,
+        r"stress_xx \(viscoplastic source not integrated in 0 implicit substeps\)")
     # the particle named is one the source was integrating: with the same
     # run through the API, it is above its yield surface in the state it
     # failed from
@@ -236,3 +235,18 @@ def test_source_that_cannot_be_integrated_exits_3_naming_the_particle(tmp_path, 
     assert info.value.step == step and info.value.particle == particle
     i = [particle]
     assert sim.model.active(sim.parameters, sim.real.stress[i], sim.real.state[i])[0]
+
+
+def test_point_whose_source_cannot_be_integrated_exits_3(capsys, monkeypatch):
+    from tsph_core import source
+
+    monkeypatch.setattr(source, "IMPLICIT_ABOVE", 0.0)
+    monkeypatch.setattr(source, "MAX_IMPLICIT_SUBSTEPS", 0)
+    params = dict(density=2000, E=8e7, nu=0.3, gamma=20, N=1, pc0=6e5, e0=1, kappa=0.08, M=1.2,
+                  **{"lambda": 1})
+    argv = ["point", "perzyna_cam_clay", "--strain-rate", "0.6", "0.4", "0.8", "--t-end", "0.05",
+            "--steps", "100"] + [a for k, v in params.items() for a in ("--param", f"{k}={v}")]
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "not integrated in 0 implicit substeps at step 1, t = 0.0005 s" in err

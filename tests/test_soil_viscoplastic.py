@@ -120,21 +120,13 @@ def _soil_variant(nx, gamma, n_exp, cfl):
     return tsph.Simulation(tsph.Case.model_validate(data))
 
 
-# The work and energy are sums over discrete steps: linear elasticity on this
-# 11 x 21 lattice at cfl 0.9 balances to 1.0016 with the filter off (0.9993
-# with the default filter, 1.0006 with filter 0.05, where this Cam-Clay run
-# gave 1.00009), so a balance may exceed 1 by that much without any energy
-# being created.
-ACCOUNTING_ERROR = 2e-3
-
-
 def _check_stable_and_balanced(sim, target=0.95):
     dissipated = []
     sim.advance(callback=lambda s: dissipated.append(s.vp_dissipation))
     e = sim.energy()
     balance = (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"]
     assert sim.time == pytest.approx(0.1)
-    assert target <= balance <= 1.0 + ACCOUNTING_ERROR, balance
+    assert target <= balance <= 1.0, balance
     assert np.all(np.diff(dissipated) >= 0)
     assert sim.real.state[:, -1].max() > 0.3  # bands formed
 

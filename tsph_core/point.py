@@ -77,8 +77,12 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
             lam = np.maximum(source.stiffness(cls, prm, elastic, stress, state),
                              source.stiffness(cls, prm, elastic, trial, state))
             m = source.substeps(lam, tau, substep_limit)
-            stress, state = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m,
-                                            rtol=rtol)
+            try:
+                stress, state = source.subcycle(cls, prm, elastic, stress, state, rate, tau, m,
+                                                rtol=rtol)
+            except source.SourceIntegrationError as exc:
+                raise source.SourceIntegrationError(
+                    exc.rows, f"{exc.reason} at step {k}, t = {k * dt:.6g} s") from None
         else:
             m = np.ones(1, dtype=np.int64)
             stress = stress + dt * rate @ elastic.T
