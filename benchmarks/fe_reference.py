@@ -79,7 +79,7 @@ def fe_boundary():
             "top": {"velocity": {"x": 0.0, "y": lambda t: float(smooth_load(t))}}}
 
 
-def column(x, y, h):
+def column(x, y):
     """Indices of the first five free-side particles above the fixed corner
     and below the loaded corner."""
     side = np.flatnonzero(np.isclose(x, 0.5))
@@ -104,8 +104,7 @@ def elastic(lattices, fe_elements):
         sim = tsph.Simulation(case)
         x, y = sim.real.x.T
         pts = sim.real.x
-        h = sim.scene.spacing
-        low, high = column(x, y, h)
+        low, high = column(x, y)
         far = np.hypot(x - 0.5, y) > 0.1
         far &= np.hypot(x - 0.5, y - 1.0) > 0.1
         off = (np.hypot(x - 0.5, y) > 0.05) & (np.hypot(x - 0.5, y - 1.0) > 0.05)
