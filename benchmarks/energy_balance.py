@@ -32,14 +32,14 @@ VARIANTS = [
     ("split, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
     ("split, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
     ("split, no filter", "half", {"filter_strength": 0.0}, {}, {}),
-    ("taylor, filter 0.1", "half", {"source_coupling": "taylor"}, {}, {}),
+    ("taylor, filter 0.1", "half", {"source_coupling": "taylor", "backend": "reference"}, {}, {}),
     ("taylor, filter 0.6 (previous default)", "half",
-     {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
+     {"source_coupling": "taylor", "backend": "reference", "filter_strength": 0.6}, {}, {}),
     ("default, cfl 0.2", "half", {}, {"cfl": 0.2}, {}),
     ("default, cfl 0.9", "half", {}, {"cfl": 0.9}, {}),
     ("default, full sample 41 x 81", "full", {}, {}, {}),
     ("taylor, filter 0.6, full sample", "full",
-     {"source_coupling": "taylor", "filter_strength": 0.6}, {}, {}),
+     {"source_coupling": "taylor", "backend": "reference", "filter_strength": 0.6}, {}, {}),
     ("default, half sample 41 x 81", "half", {}, {}, {"nx": 41, "ny": 81}),
 ]
 

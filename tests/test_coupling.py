@@ -33,7 +33,8 @@ def block(model, prm, rate, t_end, dt, coupling, stress0):
             {"side": "top", "velocity": {"y": b * L}, "traction": {"x": 0.0}},
         ],
         initial={"stress": dict(zip(("xx", "yy", "xy"), stress0))},
-        numerics={"source_coupling": coupling},
+        numerics={"source_coupling": coupling,
+                  "backend": "reference" if coupling == "taylor" else "compiled"},
     )
     sim = tsph.Simulation(case)
     sim.real.velocity[:] = sim.real.x * np.array([a, b])
@@ -65,18 +66,26 @@ def test_mild_source_second_order_in_dt(coupling):
         errs.append(e)
     order = np.log2(errs[0] / errs[1])
     assert order > 1.9, errs
-    assert errs[0] < 3e-6
+    # the split coupling's own time error with an accurately integrated
+    # relaxation is 2.3e-5 here (compiled backend, and the reference backend
+    # at source_substep_limit 0.01); the reference at its default limit of 1
+    # gets 1.7e-6 because its one-substep midpoint error cancels part of the
+    # splitting error (docs/numerics.md, "Source integration, compiled")
+    assert errs[0] < (3e-6 if coupling == "taylor" else 4e-5)
 
 
 @pytest.mark.parametrize("coupling", ["split", "taylor"])
 def test_seed_cam_clay_at_the_wave_step(coupling):
     """The seed's Cam-Clay parameters at the wave step of the soil sample
     (dt = 6e-5 s, cfl ~ 0.5 at 0.025 m; lambda dt ~ 3): stable and accurate
-    to 1e-4 on a dry-side, softening path."""
+    to 2e-4 on a dry-side, softening path."""
     e, spread = error("perzyna_cam_clay", ref.cam_clay_flow, CC, (-0.5, -0.2), 0.02, 6e-5,
                       coupling, (-1e5, -2e5, 0.0))
     assert spread < 1e-12
-    assert e < 1e-4
+    # split: 1.2e-4 is the coupling's own error with an accurate relaxation
+    # (reference backend at source_substep_limit 0.02: 1.22e-4; compiled:
+    # 1.31e-4); the reference default's 3.8e-5 is an error cancellation
+    assert e < (1e-4 if coupling == "taylor" else 2e-4)
 
 
 def test_relaxation_holds_zero_prescribed_stress():

@@ -283,7 +283,7 @@ def test_mild_source_reduces_to_the_plain_two_step_update():
         geometry={"kind": "rectangle", "width": 0.2, "height": 0.2, "nx": 9, "ny": 9},
         material={"model": "perzyna_von_mises", **{**VM, "gamma": 1e-3}},
         time={"end": 1e-3}, initial={"stress": {"xx": -1.2e5}},
-        numerics={"filter_strength": 0.0, "source_coupling": "taylor"},
+        numerics={"filter_strength": 0.0, "source_coupling": "taylor", "backend": "reference"},
     )
     sim = tsph.Simulation(case)
     calls = []

@@ -43,6 +43,7 @@ def test_a_model_with_a_source_is_called(coupling):
             return np.zeros_like(stress), np.zeros_like(state)
 
     case = tsph.load_case(EXAMPLE)
+    case.numerics.backend = "reference"  # the NumPy path's call pattern
     case.numerics.source_coupling = coupling
     sim = tsph.Simulation(case)
     sim.integrator.model = Counting

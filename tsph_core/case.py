@@ -153,8 +153,27 @@ class Numerics(_Strict):
         default="split",
         description="how the viscoplastic source enters the step: 'split' (Strang "
         "splitting: pointwise relaxation of the real particles for dt/2 before and after "
-        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13)",
+        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13; "
+        "backend 'reference' only)",
     )
+    backend: Literal["compiled", "reference"] = Field(
+        default="compiled",
+        description="'compiled': the fused, threaded Numba step with per-particle source "
+        "integration from the model's kernel (tsph_core/fused.py); 'reference': the NumPy "
+        "implementation, kept as the oracle the compiled one is tested against",
+    )
+    threads: int | None = Field(
+        default=None, ge=1,
+        description="Numba threads for the compiled backend; default all cores. A fixed "
+        "count gives bit-identical results from run to run [-]",
+    )
+
+    @model_validator(mode="after")
+    def _coupling_on_backend(self):
+        if self.source_coupling == "taylor" and self.backend == "compiled":
+            raise ValueError("source_coupling = 'taylor' runs on backend = 'reference' only; "
+                             "set backend = \"reference\"")
+        return self
 
 
 class InitialStress(_Strict):

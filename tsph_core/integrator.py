@@ -131,12 +131,15 @@ class TaylorIntegrator:
         self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume,
                                          stiffness=bool(self.numerics.hourglass))
 
-    def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None):
+    def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
+             strain=None):
         """Advance in place from t to t + dt.
 
-        ``displacement`` (real particles, at t) feeds the hourglass control;
-        the caller advances it (trapezoidal rule) with the old and new
-        velocity.  ``None`` means zero.  ``power_start`` is the boundary power
+        ``displacement`` (real particles, at t) feeds the hourglass control
+        and is advanced by the trapezoidal rule with the old and new
+        velocity; ``strain``, the total engineering strain, is advanced by
+        ``dt`` times the step-2 strain rate.  ``None`` means zero (and not
+        kept).  ``power_start`` is the boundary power
         of the fields as given, if the caller has it (the last step's
         ``power_end``); ``None`` computes it.
 
@@ -152,8 +155,9 @@ class TaylorIntegrator:
         shows (docs/numerics.md).
         """
         power = self.boundary.external_power
-        if displacement is None and self.numerics.hourglass:
+        if displacement is None:
             displacement = np.zeros_like(velocity)
+        v_old = velocity.copy()
         p0 = power(velocity, stress) if power_start is None else power_start
         if self.model is not None and self.numerics.source_coupling == "split":
             self._split_step(t, dt, velocity, stress, state, displacement)
@@ -161,6 +165,9 @@ class TaylorIntegrator:
             self._taylor_step(t, dt, velocity, stress, state, displacement, self.model)
         self.power_end = power(velocity, stress)
         self.work = 0.5 * dt * (p0 + self.power_end)
+        displacement += 0.5 * dt * (v_old + velocity)
+        if strain is not None:
+            strain += dt * self.strain_rate
 
     def _split_step(self, t, dt, velocity, stress, state, displacement):
         """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""

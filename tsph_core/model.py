@@ -28,6 +28,31 @@ A model is a class (not an instance) with these attributes:
 ``active(parameters, stress, state) -> bool array`` (optional)
     the yield check ``F > F0``; only active particles are passed to
     ``source``.  Without it every particle is active.
+``pack(parameters) -> float64 array`` and ``kernel`` (optional, together)
+    the pointwise compiled form of the same model, used by the default
+    ``compiled`` backend (:mod:`tsph_core.pointwise`).  ``kernel`` is a
+    ``numba.njit(KERNEL_SIGNATURE, cache=True)`` function
+
+        kernel(prm, sigma, q, eps_vp, q_rate, jac, want_jac) -> active
+
+    for ONE particle: ``prm`` the packed parameters, ``sigma`` the full
+    stress tensor components ``(xx, yy, zz, xy)`` (tension positive, tensor
+    shear), ``q`` the state; it writes the viscoplastic strain rate
+    ``eps_vp`` in the same tensor components (tensor, not engineering,
+    shear) and ``q_rate``, and returns whether the particle is above yield
+    (the rates are zero where it is not).  With ``want_jac`` it also writes
+    ``jac`` (``(4 + nstate)`` square): the derivatives of ``(eps_vp,
+    q_rate)`` with respect to ``(sigma, q)``, where the column of
+    ``sigma_xy`` is the derivative with respect to the one independent
+    shear component (moving ``sigma_xy`` and ``sigma_yx`` together).  The
+    core projects to uniaxial stress (1D) and plane stress, so one kernel
+    serves every modelling hypothesis.
+
+A model with a kernel but no ``source`` gets a vectorised ``source``
+derived from the kernel (:func:`tsph_core.pointwise.derived_source`); a
+model with a ``source`` but no kernel runs on the compiled backend with its
+source integrated by the NumPy path (:mod:`tsph_core.source`).
+``PROTOCOL_VERSION`` below numbers this contract.
 
 State-variable rates come back in the order of ``state``.  The core
 integrates the source over each step (:mod:`tsph_core.source`); a model
@@ -41,7 +66,17 @@ from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
+from numba import types
 from pydantic import BaseModel, ConfigDict, Field
+
+#: version of the model protocol described above: 1 was the vectorised
+#: ``source`` only; 2 adds the optional pointwise ``pack``/``kernel``
+PROTOCOL_VERSION = 2
+
+_vec = types.float64[::1]
+#: the signature every pointwise kernel is compiled with (see above)
+KERNEL_SIGNATURE = types.boolean(_vec, _vec, _vec, _vec, _vec, types.float64[:, ::1],
+                                 types.boolean)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,23 @@ def available() -> list[str]:
 
 
 def load(name: str):
-    """The model class registered as ``name``, or imported from ``"module:Class"``."""
+    """The model class registered as ``name``, or imported from ``"module:Class"``.
+
+    A model with a pointwise kernel but no vectorised ``source`` gets one
+    derived from the kernel (:func:`tsph_core.pointwise.derived_source`)."""
+    return _complete(_load(name))
+
+
+def _complete(cls):
+    if getattr(cls, "has_source", False) and getattr(cls, "source", None) is None \
+            and getattr(cls, "kernel", None) is not None:
+        from .pointwise import derived_source
+
+        cls.source, cls.active = derived_source(cls)
+    return cls
+
+
+def _load(name: str):
     eps = _entry_points()
     if name in eps:
         try:

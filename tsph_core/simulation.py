@@ -4,9 +4,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import energy, scene as scene_mod, source
+from .fused import CompiledIntegrator, first_bad
 from .boundary import compile_boundary
 from .case import Case, build_load
 from .integrator import Numerics, TaylorIntegrator
@@ -92,7 +94,10 @@ class Simulation:
         self.dt = t.end / self.n_steps
         #: Courant number of the step actually taken, c dt / spacing
         self.courant = self.wave_speed * self.dt / self.scene.spacing
-        self.integrator = TaylorIntegrator(
+        if num.threads is not None:
+            numba.set_num_threads(min(num.threads, numba.config.NUMBA_NUM_THREADS))
+        integrator = CompiledIntegrator if num.backend == "compiled" else TaylorIntegrator
+        self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
             Numerics(filter_eps=min(num.filter_strength * self.courant, 1.0),
@@ -136,10 +141,9 @@ class Simulation:
         Raises :class:`NumericalFailure` when a field blows up."""
         r = self.real
         for _ in range(k):
-            v_old = r.velocity.copy()
             try:
                 self.integrator.step(self.time, self.dt, r.velocity, r.stress, r.state,
-                                     self.displacement, self._power)
+                                     self.displacement, self._power, self.strain)
             except source.SourceIntegrationError as exc:
                 i = int(exc.rows[0])
                 raise NumericalFailure(self.step_count + 1, self.time + self.dt, i,
@@ -148,8 +152,6 @@ class Simulation:
             self.step_count += 1
             self.time = self.step_count * self.dt
             self._check()
-            self.displacement += 0.5 * self.dt * (v_old + r.velocity)
-            self.strain += self.dt * self.integrator.strain_rate
             self.vp_dissipation += self.integrator.dissipated
             self.active_fraction = self.integrator.active_fraction
             # trapezoidal rule in time of the boundary power sampled at the
@@ -181,9 +183,9 @@ class Simulation:
             ("stress", r.stress, self._limits[1], ("xx", "yy", "xy")),
             ("state", r.state, np.inf, [sv.name for sv in self.model.state]),
         ):
-            bad = ~(np.abs(field) <= limit)  # catches NaN as well
-            if bad.any():
-                i, c = np.argwhere(bad)[0]
+            k = first_bad(field, limit)  # catches NaN as well
+            if k >= 0:
+                i, c = divmod(k, field.shape[1])
                 label = labels[c] if name == "state" else f"{name}_{labels[c]}"
                 raise NumericalFailure(self.step_count, self.time, int(i), label,
                                        float(field[i, c]))

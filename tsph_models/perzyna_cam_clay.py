@@ -2,16 +2,103 @@
 (seed eqs. 3-7; Roscoe & Burland 1968 for the surface)."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 from pydantic import ConfigDict, Field, model_validator
 
 from tsph_core.model import (
+    KERNEL_SIGNATURE,
     ElasticParameters,
     StateVariable,
     engineering_rate,
     equivalent_rate,
     invariants,
 )
+
+
+def _pack(parameters) -> np.ndarray:
+    """``(gamma, N, pc0, (1 + e0)/(lambda - kappa), M, p_min_ratio)`` for :func:`_kernel`."""
+    p = parameters
+    return np.array([p.gamma, p.N, p.pc0, (1.0 + p.e0) / (p.lambda_ - p.kappa), p.M,
+                     p.p_min_ratio])
+
+
+@numba.njit(KERNEL_SIGNATURE, cache=True)
+def _kernel(prm, sig, q, ep, qd, jac, want_jac):
+    r"""Pointwise Perzyna modified Cam-Clay (the formulas of :class:`PerzynaCamClay`).
+
+    With ``p_eff = max(p, p_min_ratio pc)``, ``r = q^2/(M^2 p_eff^2)``,
+    ``F = p_eff (1 + r)``, ``phi = gamma <F/pc - 1>^N``:
+    ``eps_vp = phi (3 s/(M^2 p_eff) - (1 - r)/3 I)``,
+    ``pc_dot = pc K phi (1 - r)`` with ``K = (1 + e0)/(lambda - kappa)``, and
+    ``ebar_dot = sqrt(2/3 eps_vp : eps_vp)``.  The derivatives follow by the
+    chain rule through ``p_eff``, ``r``, ``F`` and ``phi`` (on the cut-off
+    branch ``p_eff`` depends on ``pc``, not on ``sigma``); the shear column
+    moves xy and yx together (``dq/dsigma_xy = 3 s_xy / q``).
+    """
+    gamma, n_exp, pc0, kh, mm, pmr = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
+    m2 = mm * mm
+    pc = q[0]
+    floor = 1e-12 * pc0
+    dpc = 1.0
+    if not pc > floor:
+        pc, dpc = floor, 0.0
+    p = -(sig[0] + sig[1] + sig[2]) / 3.0
+    s = (sig[0] + p, sig[1] + p, sig[2] + p, sig[3])
+    ss = s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + 2.0 * s[3] * s[3]
+    cut = p < pmr * pc
+    peff = pmr * pc if cut else p
+    ratio = 1.5 * ss / (m2 * peff * peff)
+    f = peff * (1.0 + ratio)
+    ep[:] = 0.0
+    qd[0] = 0.0
+    qd[1] = 0.0
+    if want_jac:
+        jac[:, :] = 0.0
+    if not f > pc:
+        return False
+    x = f / pc - 1.0
+    linear = n_exp == 1.0
+    phi = gamma * (x if linear else x**n_exp)
+    a = 3.0 * phi / (m2 * peff)
+    iso = phi * (1.0 - ratio) / 3.0
+    for c in range(4):
+        ep[c] = a * s[c] - (iso if c < 3 else 0.0)
+    ee = ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2] + 2.0 * ep[3] * ep[3]
+    ebar = np.sqrt(2.0 / 3.0 * ee)
+    qd[0] = kh * pc * phi * (1.0 - ratio)
+    qd[1] = ebar
+    if not want_jac:
+        return True
+    dphi_dx = gamma if linear else gamma * n_exp * x ** (n_exp - 1.0)
+    # columns 0-3: sigma; 4: pc; 5: ebar_vp (nothing depends on it)
+    for b in range(5):
+        if b < 4:
+            dpeff = 0.0 if (cut or b == 3) else -1.0 / 3.0
+            dratio = 3.0 * (2.0 if b == 3 else 1.0) * s[b] / (m2 * peff * peff)
+            dpcb = 0.0
+        else:
+            dpeff = pmr * dpc if cut else 0.0
+            dratio = 0.0
+            dpcb = dpc
+        dratio -= 2.0 * ratio * dpeff / peff
+        df = dpeff * (1.0 + ratio) + peff * dratio
+        dphi = dphi_dx * (df / pc - f * dpcb / (pc * pc))
+        da = 3.0 * dphi / (m2 * peff) - a * dpeff / peff
+        diso = (dphi * (1.0 - ratio) - phi * dratio) / 3.0
+        for c in range(4):
+            ds = 0.0
+            if b < 4:
+                if c == b:
+                    ds = 1.0
+                if c < 3 and b < 3:
+                    ds -= 1.0 / 3.0
+            jac[c, b] = da * s[c] + a * ds - (diso if c < 3 else 0.0)
+        jac[4, b] = kh * (dpcb * phi * (1.0 - ratio) + pc * (dphi * (1.0 - ratio) - phi * dratio))
+        if ebar > 0.0:
+            de = ep[0] * jac[0, b] + ep[1] * jac[1, b] + ep[2] * jac[2, b] + 2.0 * ep[3] * jac[3, b]
+            jac[5, b] = 2.0 / 3.0 * de / ebar
+    return True
 
 
 class PerzynaCamClay:
@@ -103,3 +190,6 @@ class PerzynaCamClay:
         pc_rate = pc * (1.0 + prm.e0) / (prm.lambda_ - prm.kappa) * volumetric
         rates = np.column_stack([pc_rate, equivalent_rate(rate4)])
         return engineering_rate(rate4, stress.shape[1]), rates
+
+    pack = staticmethod(_pack)
+    kernel = staticmethod(_kernel)

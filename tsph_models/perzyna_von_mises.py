@@ -2,16 +2,76 @@
 hardening or softening (Perzyna 1966; seed eqs. 3-5 with F = q)."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 from pydantic import Field
 
 from tsph_core.model import (
+    KERNEL_SIGNATURE,
     ElasticParameters,
     StateVariable,
     engineering_rate,
     equivalent_rate,
     invariants,
 )
+
+
+def _pack(parameters) -> np.ndarray:
+    """``(gamma, N, sigma_y0, H, sigma_y_min)`` for :func:`_kernel`."""
+    p = parameters
+    return np.array([p.gamma, p.N, p.sigma_y0, p.H, p.sigma_y_min])
+
+
+@numba.njit(KERNEL_SIGNATURE, cache=True)
+def _kernel(prm, sig, q, ep, qd, jac, want_jac):
+    r"""Pointwise Perzyna von Mises (the formulas of :class:`PerzynaVonMises`).
+
+    ``eps_vp = c s`` with ``c = 3 gamma phi / (2 q)``, ``phi = <(q - F0)/F0>^N``,
+    ``ebar_dot = gamma phi``.  Derivatives: ``dq/dsigma_b = 3 w_b s_b / (2 q)``
+    (``w = (1, 1, 1, 2)``: the shear column moves xy and yx together),
+    ``d s_a/d sigma_b = delta_ab - 1/3`` on the normal components.
+    """
+    gamma, n_exp, sy0, hard, symin = prm[0], prm[1], prm[2], prm[3], prm[4]
+    p = -(sig[0] + sig[1] + sig[2]) / 3.0
+    s0, s1, s2, s3 = sig[0] + p, sig[1] + p, sig[2] + p, sig[3]
+    qq = np.sqrt(1.5 * (s0 * s0 + s1 * s1 + s2 * s2 + 2.0 * s3 * s3))
+    f0 = sy0 + hard * q[0]
+    hardening = f0 > symin
+    if not hardening:
+        f0 = symin
+    ep[:] = 0.0
+    qd[0] = 0.0
+    if want_jac:
+        jac[:, :] = 0.0
+    if not qq > f0:
+        return False
+    r = (qq - f0) / f0
+    linear = n_exp == 1.0
+    phi = r if linear else r**n_exp
+    c = 1.5 * gamma * phi / qq
+    ep[0], ep[1], ep[2], ep[3] = c * s0, c * s1, c * s2, c * s3
+    qd[0] = gamma * phi
+    if want_jac:
+        s = (s0, s1, s2, s3)
+        slope = 1.0 if linear else n_exp * r ** (n_exp - 1.0)  # d phi / d r
+        dphi_dq = slope / f0
+        dc_dq = 1.5 * gamma * (dphi_dq * qq - phi) / (qq * qq)
+        dphi_df0 = -slope * qq / (f0 * f0)
+        df0 = hard if hardening else 0.0
+        for b in range(4):
+            dq_b = 1.5 * (2.0 if b == 3 else 1.0) * s[b] / qq
+            for a in range(4):
+                ds = 0.0
+                if a == b:
+                    ds = 1.0
+                if a < 3 and b < 3:
+                    ds -= 1.0 / 3.0
+                jac[a, b] = c * ds + s[a] * dc_dq * dq_b
+            jac[4, b] = gamma * dphi_dq * dq_b
+        for a in range(4):
+            jac[a, 4] = 1.5 * gamma * s[a] / qq * dphi_df0 * df0
+        jac[4, 4] = gamma * dphi_df0 * df0
+    return True
 
 
 class PerzynaVonMises:
@@ -65,3 +125,7 @@ class PerzynaVonMises:
         scale = np.where(phi > 0.0, 1.5 * p.gamma * phi / np.maximum(q, f0), 0.0)
         rate4 = scale[:, None] * s
         return engineering_rate(rate4, stress.shape[1]), equivalent_rate(rate4)[:, None]
+
+    pack = staticmethod(_pack)
+    kernel = staticmethod(_kernel)
+

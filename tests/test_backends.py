@@ -1,0 +1,214 @@
+"""The compiled backend against its oracles.
+
+* the pointwise kernels of the shipped models against their NumPy sources
+  (written independently, from docs/models.md), and their analytic
+  Jacobians against central differences;
+* the compiled per-particle relaxation (ROS3P) against a Radau solution of
+  the same local ODE built from the NumPy source;
+* the fused step against the reference NumPy step: to round-off on every
+  elastic example, and on the viscoplastic soil sample against a tightly
+  integrated reference run;
+* bit-identical results for any thread count, and exit status 3 when a
+  kernel returns NaN.
+"""
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import tsph_core as tsph
+from tsph_core import pointwise, registry, source
+from tsph_core.cli import main
+from tsph_core.model import elastic_matrix
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+
+CC = dict(density=2000.0, E=8e7, nu=0.3, gamma=20.0, N=1.0, pc0=6e5, e0=1.0,
+          kappa=0.08, M=1.2, **{"lambda": 1.0})
+VM = dict(density=7800.0, E=2e11, nu=0.3, gamma=400.0, N=1.5, sigma_y0=3e8, H=-1e9,
+          sigma_y_min=1e8)
+
+
+def states(name, n, ns, rng):
+    """Random stresses around the yield surface, and states."""
+    scale = 6e5 if name == "perzyna_cam_clay" else 4e8
+    s = rng.normal(0.0, scale, (n, ns))
+    s[:, :min(2, ns)] -= 0.5 * scale
+    if name == "perzyna_cam_clay":
+        q = np.column_stack([rng.uniform(3e5, 7e5, n), rng.uniform(0.0, 0.1, n)])
+    else:
+        q = rng.uniform(0.0, 0.1, (n, 1))
+    return s, q
+
+
+@pytest.mark.parametrize("name, prm", [("perzyna_cam_clay", CC), ("perzyna_von_mises", VM)])
+@pytest.mark.parametrize("ns", [1, 3])
+def test_kernel_matches_the_numpy_source(name, prm, ns):
+    m = registry.load(name)
+    p = m.Parameters(**prm)
+    s, q = states(name, 3000, ns, np.random.default_rng(ns))
+    ep, qd = pointwise.evaluate(m.kernel, m.pack(p), s, q)
+    ep_ref, qd_ref = m.source(p, s, q)
+    active = m.active(p, s, q)
+    assert 0.2 < active.mean() < 1.0  # both sides of the surface are sampled
+    np.testing.assert_array_equal(pointwise.evaluate_active(m.kernel, m.pack(p), s, q), active)
+    np.testing.assert_allclose(ep, ep_ref, rtol=0, atol=1e-13 * np.abs(ep_ref).max())
+    np.testing.assert_allclose(qd, qd_ref, rtol=0, atol=1e-13 * np.abs(qd_ref).max())
+
+
+@pytest.mark.parametrize("name, prm", [("perzyna_cam_clay", CC), ("perzyna_von_mises", VM)])
+def test_kernel_jacobian_matches_central_differences(name, prm):
+    m = registry.load(name)
+    pk = m.pack(m.Parameters(**prm))
+    rng = np.random.default_rng(7)
+    s, q = states(name, 400, 3, rng)
+    nq = q.shape[1]
+    ep, qd, jac = np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
+    e2, q2, j2 = np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
+    checked, cut = 0, 0
+    for i in range(s.shape[0]):
+        sig = np.array([s[i, 0], s[i, 1], 0.3 * s[i, 2], s[i, 2]])
+        if not m.kernel(pk, sig, q[i].copy(), ep, qd, jac, True):
+            continue
+        fd = np.empty_like(jac)
+        x0 = np.concatenate([sig, q[i]])
+        for b in range(x0.size):
+            h = 1e-6 * (np.abs(sig).max() if b < 4 else abs(x0[b]) + 1e-3)
+            out = []
+            for sign in (1.0, -1.0):
+                x = x0.copy()
+                x[b] += sign * h
+                m.kernel(pk, x[:4].copy(), x[4:].copy(), e2, q2, j2, False)
+                out.append(np.concatenate([e2, q2]))
+            fd[:, b] = (out[0] - out[1]) / (2.0 * h)
+        assert np.abs(fd - jac).max() <= 1e-6 * np.abs(jac).max(), i
+        checked += 1
+        cut += name == "perzyna_cam_clay" and -(sig[:3].sum()) / 3 < 1e-3 * q[i, 0]
+    assert checked > 100
+    if name == "perzyna_cam_clay":
+        assert cut > 5  # the tension cut-off branch is among them
+
+
+@pytest.mark.parametrize("name, prm, sigma, q, tau", [
+    ("perzyna_von_mises", {**VM, "N": 1.0}, (-4.5e8, 1e7, 5e7), (0.01,), 3e-6),
+    ("perzyna_cam_clay", CC, (-4e5, -1e5, 1.5e5), (4e5, 0.0), 3e-5),
+    # a state in tension, on the cut-off branch, 1e3 times stiffer
+    ("perzyna_cam_clay", CC, (2e4, -1e4, 3e4), (6e5, 0.0), 3e-5),
+])
+def test_relaxation_matches_radau(name, prm, sigma, q, tau):
+    """ROS3P at rtol 1e-8 over one relaxation interval against Radau at 1e-12,
+    on the local ODE sigma' = -D eps_vp, q' = q_dot built from the NumPy source."""
+    m = registry.load(name)
+    p = m.Parameters(**prm)
+    D = elastic_matrix(p.E, p.nu, 2)
+    y0 = np.concatenate([sigma, q]).astype(float)
+    assert m.active(p, y0[None, :3], y0[None, 3:])[0]
+
+    def rhs(_, y):
+        ep, qd = m.source(p, y[None, :3], y[None, 3:])
+        return np.concatenate([-(D @ ep[0]), qd[0]])
+
+    exact = solve_ivp(rhs, (0.0, tau), y0, method="Radau", rtol=1e-12, atol=1e-9).y[:, -1]
+    for rtol, bound in ((1e-4, 2e-3), (1e-8, 5e-6)):
+        y = y0.copy()
+        code, steps = pointwise.relax_one(m.kernel, m.pack(p), D, y, 3, len(q), tau, rtol,
+                                          1e-9 * np.abs(D).max(), pointwise._scratch(3, len(q)))
+        assert code == pointwise.OK and steps >= 1
+        change = np.abs(exact[:3] - y0[:3]).max()
+        assert change > 1e-3 * np.abs(y0[:3]).max()  # the interval does relax
+        assert np.abs(y[:3] - exact[:3]).max() <= bound * change, (rtol, steps)
+
+
+def _run(path, backend, end=None, threads=None, **edit):
+    case = tsph.load_case(path)
+    case.numerics.backend = backend
+    if threads:
+        case.numerics.threads = threads
+    if end:
+        case.time.end = end
+    for key, value in edit.items():
+        setattr(case.geometry, key, value)
+    sim = tsph.Simulation(case)
+    sim.advance()
+    return sim
+
+
+@pytest.mark.parametrize("example, end", [
+    ("soil_elastic.toml", 0.02), ("plane_wave.toml", None), ("bar_step.toml", None),
+    ("bar_pulse.toml", None)])
+def test_elastic_examples_agree_to_round_off(example, end):
+    a = _run(ROOT / "examples" / example, "reference", end)
+    b = _run(ROOT / "examples" / example, "compiled", end)
+    for name in ("velocity", "stress"):
+        x, y = getattr(a.real, name), getattr(b.real, name)
+        assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max(), name
+    for x, y in ((a.displacement, b.displacement), (a.strain, b.strain)):
+        assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max()
+    assert b.external_work == pytest.approx(a.external_work, rel=1e-12)
+
+
+def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaults():
+    """soil_half at 11 x 21 to 0.03 s (yielding from 0.017 s).  The two backends
+    differ by their source integration; against the reference backend run
+    with tight source settings (substep limit 0.05, implicit rtol 1e-7) the
+    compiled default is the more accurate."""
+    path = ROOT / "examples" / "soil_half.toml"
+    coarse = dict(nx=11, ny=21)
+    tight_case = tsph.load_case(path)
+    tight_case.numerics.backend = "reference"
+    tight_case.numerics.source_substep_limit = 0.05
+    tight_case.time.end = 0.03
+    tight_case.geometry.nx, tight_case.geometry.ny = 11, 21
+    old = source.IMPLICIT_RTOL
+    source.IMPLICIT_RTOL = 1e-7
+    try:
+        tight = tsph.Simulation(tight_case)
+        tight.advance()
+    finally:
+        source.IMPLICIT_RTOL = old
+    assert tight.active_fraction > 0.2
+    ref = _run(path, "reference", 0.03, **coarse)
+    comp = _run(path, "compiled", 0.03, **coarse)
+    scale = np.abs(tight.real.stress).max()
+    e_ref = np.abs(ref.real.stress - tight.real.stress).max() / scale
+    e_comp = np.abs(comp.real.stress - tight.real.stress).max() / scale
+    # measured: 6.1e-3 against 8.3e-3 here; 5.3e-4 against 3.1e-3 at 21 x 41
+    # to 0.02 s (docs/numerics.md)
+    assert e_comp < e_ref, (e_comp, e_ref)
+    assert comp.vp_dissipation == pytest.approx(tight.vp_dissipation, rel=2e-3)
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one core: no second thread count to compare")  # pragma: no cover
+    path = ROOT / "examples" / "soil_half.toml"
+    runs = [_run(path, "compiled", 0.025, threads=t, nx=11, ny=21) for t in (1, 2, 2)]
+    assert runs[0].real.state[:, 1].max() > 0  # it yields
+    for other in runs[1:]:
+        for name in ("velocity", "stress", "state"):
+            np.testing.assert_array_equal(getattr(runs[0].real, name), getattr(other.real, name))
+
+
+def test_a_kernel_returning_nan_stops_the_run_with_exit_3(tmp_path, capsys):
+    from test_io import _failed_run
+
+    text = (ROOT / "examples" / "soil_half.toml").read_text()
+    text = text.replace("nx = 21", "nx = 11").replace("ny = 41", "ny = 21")
+    start = text.index("[material]")
+    end = text.index("[", start + 1)
+    text = (text[:start] + '[material]\nmodel = "unstable_model:KernelOnly"\ndensity = 2000.0\n'
+            'E = 8.0e7\nnu = 0.3\nlimit = 2.0e5\n\n' + text[end:])
+    text = text.replace('"ebar_vp", "pc"', '"ev"').replace('"ebar_vp"', '"ev"')
+    step, _, particle, path, tree = _failed_run(
+        tmp_path, capsys, text, r"stress_xx \(viscoplastic source gave a non-finite rate "
+        r"\(model kernel_only\)\)")
+    assert step > 1
+    # the derived NumPy source agrees that this particle fails next
+    sim = tsph.Simulation(tsph.load_case(path))
+    sim.step(step - 1)
+    p = -sim.real.stress[particle, :2].sum() / 3
+    assert p > 0.5 * 2.0e5

@@ -1,0 +1,365 @@
+r"""Compiled, per-particle integration of the viscoplastic source from a model kernel.
+
+A model's pointwise kernel (:mod:`tsph_core.model`, ``KERNEL_SIGNATURE``)
+works on the full tensor ``(xx, yy, zz, xy)``.  This module projects it to
+the in-plane stress vector of the scene (``(xx,)`` uniaxial stress,
+``(xx, yy, xy)`` plane stress with ``sigma_zz = 0``) and integrates the
+local relaxation ODE of the split coupling at frozen total strain,
+
+    sigma' = -D' eps_dot_vp(sigma, q),      q' = q_dot(sigma, q),
+
+particle by particle, each with its own steps (no lock-step over the
+stiffest particle).  ``D'`` is the particle's stiffness: the elastic matrix,
+or its Schur complement where a stress component is held at zero
+(:func:`tsph_core.integrator.held_stiffness`).
+
+**The method: ROS3P**, the three-stage, third-order, A-stable Rosenbrock
+method of Lang & Verwer (BIT 41, 2001), in the transformed form of Hairer &
+Wanner (*Solving ODEs II*, eq. IV.7.25) with the model's analytic Jacobian
+``J`` and ``A = I/(g h) - J``::
+
+    A u_i = f(y + sum_j a_ij u_j) + sum_j (c_ij / h) u_j,    y+ = y + sum_i m_i u_i,
+
+with an embedded second-order solution (weights ``m^``) whose difference
+is the local error estimate, measured in the scaled max norm of
+:func:`tsph_core.source._scales` (the largest stress component of the
+particle, ``|q| + 1e-3`` for each state variable).  A step is accepted
+below ``rtol`` and the next ``h`` is ``0.9 err^(-1/3)`` times the last.
+Linearly implicit: no Newton iteration that can stall, one LU of a
+``(ns + nstate)`` matrix and three kernel calls per step.  The orders were
+checked against Radau (tests/test_backends.py); on the seed's soil sample
+ROS3P reached a given accuracy in 0.3-0.5 of the time of the L-stable
+second-order ROS2 of Verwer et al. (1999), whose first-order error
+estimate forces ``h ~ rtol^(1/2)`` (docs/numerics.md, "Source integration,
+compiled").
+
+A particle whose integration fails (non-finite rates, or more than
+``MAX_STEPS`` steps) is reported through ``status``; the caller turns it
+into :class:`tsph_core.source.SourceIntegrationError` (exit status 3).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import prange, types
+
+from .model import KERNEL_SIGNATURE
+
+#: ROS3P (Lang & Verwer, BIT 41, 2001) in the transformed form of Hairer &
+#: Wanner, *Solving ODEs II*, eq. IV.7.25: gamma = 1/2 + sqrt(3)/6
+GAMMA = 0.5 + np.sqrt(3.0) / 6.0
+A21 = A31 = 1.0 / GAMMA
+A32 = 0.0
+C21 = -1.607695154586736
+C31 = -3.464101615137755
+C32 = -1.732050807568877
+#: weights of the third-order solution and of the embedded second-order one
+B1, B2, B3 = 2.0, 5.773502691896258e-01, 4.226497308103742e-01
+E1, E2, E3 = 2.113248654051871, 1.0, 4.226497308103742e-01
+#: local error tolerance of the compiled relaxation (scaled max norm).  On
+#: soil_half to 0.025 s the stress is then 1.5e-3 (max norm, relative) from a
+#: tightly integrated reference run, where the reference path's defaults are
+#: 3.2e-3 from it; 1e-6 gives 9e-5 at 1.8x the run time (docs/numerics.md)
+RTOL = 1e-4
+#: most steps one particle may take over one relaxation interval
+MAX_STEPS = 5000
+#: particles per parallel chunk (scratch arrays are allocated per chunk)
+CHUNK = 64
+
+KERNEL_TYPE = types.FunctionType(KERNEL_SIGNATURE)
+_v, _m = types.float64[::1], types.float64[:, ::1]
+# explicit signatures taking the kernel as a first-class function: compiled
+# once, cached on disk, and shared by every model
+_RELAX_SIG = types.int64(KERNEL_TYPE, _v, types.float64[:, :, ::1], types.int64[::1], _m, _v,
+                         _m, _m, types.float64, types.float64, _v, types.int64[::1])
+_EVAL_SIG = types.Tuple((_m, _m))(KERNEL_TYPE, _v, _m, _m)
+_ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
+
+#: status codes
+OK, NONFINITE, TOO_MANY_STEPS = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _to_tensor(stress, sig4):
+    """In-plane stress -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); plane stress (xx, yy, 0, xy)."""
+    sig4[:] = 0.0
+    sig4[0] = stress[0]
+    if stress.shape[0] == 3:
+        sig4[1] = stress[1]
+        sig4[3] = stress[2]
+
+
+@numba.njit(cache=True)
+def _plane(ns, j):
+    """Tensor component of in-plane component j, and the engineering factor."""
+    if ns == 1:
+        return 0, 1.0
+    if j == 2:
+        return 3, 2.0
+    return j, 1.0
+
+
+@numba.njit(cache=True)
+def _rhs(kernel, prm, stiff, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
+    """f = (-D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
+
+    Plane stress: sigma = (xx, yy, 0, xy), eps_eng = (e_xx, e_yy, 2 e_xy);
+    uniaxial stress: sigma = (xx, 0, 0, 0), eps_eng = e_xx."""
+    sig4[0] = y[0]
+    sig4[2] = 0.0
+    if ns == 3:
+        sig4[1] = y[1]
+        sig4[3] = y[2]
+    else:
+        sig4[1] = 0.0
+        sig4[3] = 0.0
+    for k in range(nq):  # a contiguous copy: a slice would be copied on every call
+        qv[k] = y[ns + k]
+    active = kernel(prm, sig4, qv, ep4, qd, jac4, want_jac)
+    if ns == 3:
+        e0, e1, e2 = ep4[0], ep4[1], 2.0 * ep4[3]
+        for i in range(3):
+            f[i] = -(stiff[i, 0] * e0 + stiff[i, 1] * e1 + stiff[i, 2] * e2)
+    else:
+        f[0] = -stiff[0, 0] * ep4[0]
+    for k in range(nq):
+        f[ns + k] = qd[k]
+    if want_jac:
+        for col in range(ns + nq):
+            if col < ns:
+                b = col if (ns == 1 or col < 2) else 3
+            else:
+                b = 4 + col - ns
+            if ns == 3:
+                d0, d1, d2 = jac4[0, b], jac4[1, b], 2.0 * jac4[3, b]
+                for i in range(3):
+                    jac[i, col] = -(stiff[i, 0] * d0 + stiff[i, 1] * d1 + stiff[i, 2] * d2)
+            else:
+                jac[0, col] = -stiff[0, 0] * jac4[0, b]
+            for k in range(nq):
+                jac[ns + k, col] = jac4[4 + k, b]
+    return active
+
+
+@numba.njit(cache=True)
+def _lu(a, piv):
+    """In-place LU with partial pivoting of a small square matrix; False if singular."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        piv[k] = p
+        if a[p, k] == 0.0 or not np.isfinite(a[p, k]):
+            return False
+        if p != k:
+            for j in range(n):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+        for i in range(k + 1, n):
+            a[i, k] /= a[k, k]
+            for j in range(k + 1, n):
+                a[i, j] -= a[i, k] * a[k, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _solve(a, piv, b):
+    """Solve in place with the factors of :func:`_lu`."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, n):
+            b[i] -= a[i, k] * b[k]
+    for k in range(n - 1, -1, -1):
+        for j in range(k + 1, n):
+            b[k] -= a[k, j] * b[j]
+        b[k] /= a[k, k]
+
+
+@numba.njit(cache=True)
+def relax_one(kernel, prm, stiff, y, ns, nq, tau, rtol, floor, w):
+    """ROS3P over tau for one particle, in place on y; returns (status, steps).
+
+    ``w`` is scratch of :func:`_scratch`.  ``floor`` is the stress-scale floor
+    (1e-9 of the largest stiffness, as in :func:`tsph_core.source._scales`)."""
+    sig4, qv, ep4, qd, jac4, f0, fs, u1, u2, u3, ys, est, scale, jac, m, piv = w
+    k = ns + nq
+    smax = 0.0
+    for i in range(ns):
+        smax = max(smax, abs(y[i]))
+    for i in range(ns):
+        scale[i] = smax + floor
+    for i in range(nq):
+        scale[ns + i] = abs(y[ns + i]) + 1e-3
+    t = 0.0
+    h = tau
+    steps = 0
+    fresh = False  # f0 and jac belong to the current y
+    while t < tau * (1.0 - 1e-12):
+        if steps >= MAX_STEPS:
+            return TOO_MANY_STEPS, steps
+        if not fresh:
+            active = _rhs(kernel, prm, stiff, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, True)
+            if not active and steps == 0:
+                return OK, 0
+            fresh = True
+        h = min(h, tau - t)
+        # A = I/(g h) - J, factorised once for the three stages
+        for i in range(k):
+            for j in range(k):
+                m[i, j] = -jac[i, j]
+            m[i, i] += 1.0 / (GAMMA * h)
+        if not _lu(m, piv):
+            return NONFINITE, steps
+        for i in range(k):
+            u1[i] = f0[i]
+        _solve(m, piv, u1)
+        for i in range(k):
+            ys[i] = y[i] + A21 * u1[i]
+        _rhs(kernel, prm, stiff, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        for i in range(k):
+            u2[i] = fs[i] + C21 / h * u1[i]
+        _solve(m, piv, u2)
+        for i in range(k):
+            ys[i] = y[i] + A31 * u1[i] + A32 * u2[i]
+        _rhs(kernel, prm, stiff, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        for i in range(k):
+            u3[i] = fs[i] + (C31 * u1[i] + C32 * u2[i]) / h
+        _solve(m, piv, u3)
+        for i in range(k):
+            est[i] = (B1 - E1) * u1[i] + (B2 - E2) * u2[i] + (B3 - E3) * u3[i]
+        err = 0.0
+        for i in range(k):
+            e = abs(est[i]) / scale[i]
+            if not e <= err:  # NaN propagates
+                err = e
+        err /= rtol
+        steps += 1
+        if not np.isfinite(err):
+            if h < 1e-14 * tau:
+                return NONFINITE, steps
+            h *= 0.25
+            continue
+        if err <= 1.0:
+            for i in range(k):
+                y[i] += B1 * u1[i] + B2 * u2[i] + B3 * u3[i]
+            t += h
+            fresh = False
+        h *= min(4.0, max(0.2, 0.9 / np.cbrt(max(err, 1e-12))))
+    for i in range(k):
+        if not np.isfinite(y[i]):
+            return NONFINITE, steps
+    return OK, steps
+
+
+@numba.njit(cache=True)
+def _scratch(ns, nq):
+    k = ns + nq
+    return (np.empty(4), np.empty(nq), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq)),
+            np.empty(k), np.empty(k), np.empty(k), np.empty(k), np.empty(k), np.empty(k),
+            np.empty(k), np.empty(k), np.empty((k, k)), np.empty((k, k)),
+            np.empty(k, dtype=np.int64))
+
+
+@numba.njit(_RELAX_SIG, parallel=True, cache=True)
+def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
+          work, status):
+    """Relax every real particle over tau, in place; returns the number active.
+
+    ``stiffs[stiff_id[i]]`` is particle i's stiffness; ``work[i]`` receives
+    the energy density dissipated, ``sigma_mid : Delta eps_vp`` with
+    ``Delta eps_vp = -C (sigma_new - sigma_old)`` at frozen strain (C the
+    compliance), times the volume; ``status[i]`` an error code
+    (:data:`OK`, :data:`NONFINITE`, :data:`TOO_MANY_STEPS`).  Each particle is
+    integrated independently, so the result does not depend on the thread
+    count."""
+    n, ns = stress.shape
+    nq = state.shape[1]
+    floor = 1e-9 * np.abs(stiffs[0]).max()
+    nchunk = (n + CHUNK - 1) // CHUNK
+    counts = np.zeros(nchunk, dtype=np.int64)
+    for c in prange(nchunk):
+        w = _scratch(ns, nq)
+        y = np.empty(ns + nq)
+        old = np.empty(ns)
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            for a in range(ns):
+                y[a] = stress[i, a]
+                old[a] = stress[i, a]
+            for a in range(nq):
+                y[ns + a] = state[i, a]
+            code, steps = relax_one(kernel, prm, stiffs[stiff_id[i]], y, ns, nq, tau, rtol,
+                                    floor, w)
+            status[i] = code
+            work[i] = 0.0
+            if steps == 0 or code != OK:
+                continue
+            counts[c] += 1
+            for a in range(ns):
+                stress[i, a] = y[a]
+            for a in range(nq):
+                state[i, a] = y[ns + a]
+            acc = 0.0
+            for a in range(ns):
+                d = 0.0
+                for b in range(ns):
+                    d -= compliance[a, b] * (y[b] - old[b])
+                acc += 0.5 * (old[a] + y[a]) * d
+            work[i] = volume[i] * acc
+    return counts.sum()
+
+
+@numba.njit(_EVAL_SIG, cache=True)
+def evaluate(kernel, prm, stress, state):
+    """Vectorised source from the kernel: engineering eps_vp (n, ns) and q_dot (n, nq)."""
+    n, ns = stress.shape
+    nq = state.shape[1]
+    ep = np.zeros((n, ns))
+    qrate = np.zeros((n, nq))
+    sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
+    for i in range(n):
+        _to_tensor(stress[i], sig4)
+        kernel(prm, sig4, state[i], ep4, qd, jac4, False)
+        for j in range(ns):
+            c, w = _plane(ns, j)
+            ep[i, j] = w * ep4[c]
+        for k in range(nq):
+            qrate[i, k] = qd[k]
+    return ep, qrate
+
+
+@numba.njit(_ACTIVE_SIG, cache=True)
+def evaluate_active(kernel, prm, stress, state):
+    """The kernel's yield check for every particle."""
+    n = stress.shape[0]
+    nq = state.shape[1]
+    out = np.zeros(n, dtype=np.bool_)
+    sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
+    for i in range(n):
+        _to_tensor(stress[i], sig4)
+        out[i] = kernel(prm, sig4, state[i], ep4, qd, jac4, False)
+    return out
+
+
+def has_kernel(model) -> bool:
+    """Whether a model supplies the pointwise form (``pack`` and ``kernel``)."""
+    return getattr(model, "kernel", None) is not None and getattr(model, "pack", None) is not None
+
+
+def derived_source(model):
+    """``(source, active)`` for a model that has only a kernel: the vectorised
+    protocol functions computed by the compiled loops above."""
+    def source(parameters, stress, state):
+        return evaluate(model.kernel, model.pack(parameters),
+                        np.ascontiguousarray(stress, dtype=float),
+                        np.ascontiguousarray(state, dtype=float))
+
+    def active(parameters, stress, state):
+        return evaluate_active(model.kernel, model.pack(parameters),
+                               np.ascontiguousarray(stress, dtype=float),
+                               np.ascontiguousarray(state, dtype=float))
+
+    return staticmethod(source), staticmethod(active)
