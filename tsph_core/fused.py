@@ -150,23 +150,23 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
 
 
 @numba.njit(parallel=True, cache=True)
+def _interpolate_into(ptr, idx, weights, f, out):
+    """out_i = sum_J N_iJ f_J over the CSR neighbours (operators.csr_interpolate, in place)."""
+    nc = f.shape[1]
+    for i in prange(ptr.size - 1):
+        for c in range(nc):
+            out[i, c] = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            w = weights[k]
+            for c in range(nc):
+                out[i, c] += w * f[idx[k], c]
+
+
+@numba.njit(cache=True)
 def _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, f, a, b):
     """b = N_vr (N_rv f), through the virtual buffer a."""
-    nc = f.shape[1]
-    for j in prange(rv_ptr.size - 1):
-        for c in range(nc):
-            a[j, c] = 0.0
-        for k in range(rv_ptr[j], rv_ptr[j + 1]):
-            w = rv_w[k]
-            for c in range(nc):
-                a[j, c] += w * f[rv_idx[k], c]
-    for i in prange(vr_ptr.size - 1):
-        for c in range(nc):
-            b[i, c] = 0.0
-        for k in range(vr_ptr[i], vr_ptr[i + 1]):
-            w = vr_w[k]
-            for c in range(nc):
-                b[i, c] += w * a[vr_idx[k], c]
+    _interpolate_into(rv_ptr, rv_idx, rv_w, f, a)
+    _interpolate_into(vr_ptr, vr_idx, vr_w, a, b)
 
 
 @numba.njit(cache=True)
