@@ -240,10 +240,9 @@ def test_source_that_cannot_be_integrated_exits_3_naming_the_particle(tmp_path, 
 
 
 def test_point_whose_source_cannot_be_integrated_exits_3(capsys, monkeypatch):
-    from tsph_core import source
+    from tsph_core import point
 
-    monkeypatch.setattr(source, "IMPLICIT_ABOVE", 0.0)
-    monkeypatch.setattr(source, "MAX_IMPLICIT_SUBSTEPS", 0)
+    monkeypatch.setattr(point, "MAX_STEPS", 1)
     params = dict(density=2000, E=8e7, nu=0.3, gamma=20, N=1, pc0=6e5, e0=1, kappa=0.08, M=1.2,
                   **{"lambda": 1})
     argv = ["point", "perzyna_cam_clay", "--strain-rate", "0.6", "0.4", "0.8", "--t-end", "0.05",
@@ -251,4 +250,5 @@ def test_point_whose_source_cannot_be_integrated_exits_3(capsys, monkeypatch):
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    assert "not integrated in 0 implicit substeps at step 1, t = 0.0005 s" in err
+    assert ("needed more than 1 ROS3P steps in one step (model perzyna_cam_clay) at step 1, "
+            "t = 0.0005 s") in err

@@ -18,9 +18,9 @@ CC = dict(density=2000.0, E=8e7, nu=0.3, gamma=20.0, N=1.0, pc0=6e5, e0=1.0, kap
           **{"lambda": 1.0})
 
 
-def compare(model, flow, prm, rate, t_end, steps, stress0=None, state0=None):
+def compare(model, flow, prm, rate, t_end, steps, stress0=None, state0=None, **options):
     ds = tsph.material_point(model, prm, rate, t_end, steps, initial_stress=stress0,
-                             initial_state=state0, substep_limit=0.02)
+                             initial_state=state0, **options)
     cls = registry.load(model)
     names = [sv.name for sv in cls.state]
     comps = [c for c in ("xx", "yy", "xy") if f"stress_{c}" in ds]
@@ -56,12 +56,23 @@ FLOWS = {"perzyna_von_mises": ref.von_mises_flow, "perzyna_cam_clay": ref.cam_cl
 @pytest.mark.parametrize("model,path", [(m, p) for m, ps in PATHS.items() for p in ps],
                          ids=lambda x: x if isinstance(x, str) else x[0])
 def test_driver_matches_an_independent_radau_reference(model, path):
+    """The default (compiled) material point, 1000 steps, over the whole
+    history: the steps just after first yield included."""
     _, prm, rate, t_end, stress0 = path
-    # 1000 steps; 4000 where the source stays mild (one midpoint step per
-    # step, error ~ dt^2) so that the 1e-6 target is met
-    steps = 4000 if prm.get("N", 1.0) != 1.0 else 1000
-    err_s, err_q, ds = compare(model, FLOWS[model], prm, rate, t_end, steps, stress0)
+    err_s, err_q, ds = compare(model, FLOWS[model], prm, rate, t_end, 1000, stress0)
+    assert ds.attrs["backend"] == "compiled"
     assert ds["ebar_vp"].values[-1] > 1e-4, "the path must reach the viscoplastic regime"
+    assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)
+
+
+@pytest.mark.parametrize("model,index", [("perzyna_von_mises", 1), ("perzyna_cam_clay", 3)])
+def test_reference_driver_matches_the_radau_reference(model, index):
+    """The NumPy sub-cycling of the reference backend (the ``taylor``
+    coupling's source integration) with lambda h <= 0.02."""
+    _, prm, rate, t_end, stress0 = PATHS[model][index]
+    err_s, err_q, ds = compare(model, FLOWS[model], prm, rate, t_end, 1000, stress0,
+                               backend="reference", substep_limit=0.02)
+    assert ds.attrs["backend"] == "reference"
     assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)
 
 
@@ -87,7 +98,7 @@ def test_second_order_in_time_for_a_mild_source():
     errs = []
     for steps in (50, 100, 200):
         ds = tsph.material_point("perzyna_von_mises", prm, (0.0, 0.0, 0.005), 0.05, steps,
-                                 initial_stress=(0.0, 0.0, tau0))
+                                 initial_stress=(0.0, 0.0, tau0), backend="reference")
         assert ds.substeps.values.max() == 1  # mild: no sub-cycling
         s_ref, _ = ref.reference(ref.von_mises_flow, prm, (0.0, 0.0, 0.005), 0.05,
                                  (0.0, 0.0, tau0), [0.0], [0.05])
@@ -217,7 +228,11 @@ def test_cam_clay_tension_cut_off():
     assert ds["ebar_vp"].values[-1] > 0
 
 
-def test_tension_cut_off_path_matches_radau_at_5000_steps():
+@pytest.mark.parametrize("backend,bound", [
+    ("compiled", 1e-6),
+    pytest.param("reference", 3e-4, marks=pytest.mark.stress),  # 20 s
+])
+def test_tension_cut_off_path_matches_radau_at_5000_steps(backend, bound):
     """[accuracy] acceptance 5: a plane-stress path that starts in tension,
     eps_dot = (0.6, 0.4, 0.8) 1/s for 0.05 s at gamma = 20.  It yields in the
     tension cut-off, where the flow is about 1e3 times stiffer than beside it
@@ -225,22 +240,25 @@ def test_tension_cut_off_path_matches_radau_at_5000_steps():
     With 5,000 steps (dt = 1e-5 s, a sixth of the wave step) the driver was
     81 % off in stress: one backward Euler step per step landed on another
     point of the yield surface.  The error-controlled implicit integration
-    (source.adaptive_implicit) follows the trajectory."""
+    (source.adaptive_implicit) follows the trajectory.  The default
+    (compiled) driver holds the whole history, not only the end state,
+    within 1e-6; the reference driver's first-order implicit steps within
+    3e-4."""
     rate, t_end = (0.6, 0.4, 0.8), 0.05
-    ds = tsph.material_point("perzyna_cam_clay", CC, rate, t_end, 5000)
+    ds = tsph.material_point("perzyna_cam_clay", CC, rate, t_end, 5000, backend=backend)
     s = np.column_stack([ds[f"stress_{c}"].values for c in ("xx", "yy", "xy")])
     s_ref, q_ref = ref.reference(ref.cam_clay_flow, CC, rate, t_end, np.zeros(3),
                                  np.array([CC["pc0"], 0.0]), ds.time.values[::50])
     scale = np.abs(s_ref).max()
-    # the end state (81 % off before) to 1e-6; the history to 3e-4 of the
-    # largest stress: the implicit path keeps first-order backward Euler
-    # steps, with their local error held below 1e-6 (source.POINT_RTOL)
+    # the end state (81 % off before) to 1e-6; the history to ``bound`` of
+    # the largest stress (the reference's implicit path keeps first-order
+    # backward Euler steps, their local error held below source.POINT_RTOL)
     assert np.abs(s[-1] - s_ref[-1]).max() < 1e-6 * scale
-    assert np.abs(s[::50] - s_ref).max() < 3e-4 * scale
+    assert np.abs(s[::50] - s_ref).max() < bound * scale
     for k, name in enumerate(("pc", "ebar_vp")):
         q = ds[name].values[::50]
         assert abs(q[-1] - q_ref[-1, k]) < 1e-6 * abs(q_ref[-1, k])
-        assert np.abs(q - q_ref[:, k]).max() < 3e-4 * np.abs(q_ref[:, k]).max()
+        assert np.abs(q - q_ref[:, k]).max() < bound * np.abs(q_ref[:, k]).max()
     # the path does go through the cut-off: it starts in tension (p < 0) and
     # yields there, then ends in compression on the dry side
     p = -(s[:, 0] + s[:, 1]) / 3

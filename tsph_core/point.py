@@ -1,24 +1,46 @@
 """Material-point driver: one particle under a prescribed constant strain rate.
 
-Like MTest or matmodlab, this checks a model in isolation, through the same
-local source integration (:mod:`tsph_core.source`) that the Taylor steps use:
-each of the ``steps`` steps is one explicit-midpoint step, sub-cycled where
-the source is stiff.
+Like MTest or matmodlab, this checks a model in isolation.  Two backends,
+as for the particle scheme:
+
+* ``"compiled"`` (the default, for a model with a pointwise kernel): the
+  error-controlled ROS3P integration of :mod:`tsph_core.pointwise`, driven
+  by the elastic stress rate, with local tolerance :data:`POINT_RTOL` in
+  every one of the ``steps`` output intervals;
+* ``"reference"``: the NumPy source integration of :mod:`tsph_core.source`
+  that the reference particle scheme uses, one explicit-midpoint step per
+  step, sub-cycled where the source is stiff.
 """
 from __future__ import annotations
 
 import numpy as np
 import xarray as xr
 
-from . import registry, source
+from . import pointwise, registry, source
 from .model import elastic_matrix
+
+#: local error tolerance of the compiled material point (scaled max norm of
+#: :func:`tsph_core.pointwise.relax_one`): every path of tests/test_models.py,
+#: the steps just after first yield included, is then within 1e-6 of an
+#: independent Radau solution (docs/numerics.md)
+POINT_RTOL = 1e-8
+#: the largest ``lambda h`` of one ROS3P step in the material point, ``lambda``
+#: the scaled row-sum norm of the Jacobian (:func:`tsph_core.pointwise.relax_one`).
+#: The error estimate of ROS3P misjudges the stiff transient just after
+#: yield: without the cap, von Mises simple shear was 2e-5 from Radau even at
+#: rtol 1e-10; with it every path is within 1e-7 (docs/numerics.md)
+STIFF_LIMIT = 0.1
+#: most ROS3P steps in one of the ``steps`` intervals (the tension cut-off
+#: path of tests/test_models.py takes up to 6,000 at 1,000 intervals)
+MAX_STEPS = 200_000
 
 STRESS_NAMES = {1: ("xx",), 2: ("xx", "yy", "xy")}
 
 
 def material_point(model, parameters, strain_rate, t_end, steps=1000,
                    initial_stress=None, initial_state=None,
-                   substep_limit=source.SUBSTEP_LIMIT, rtol=source.POINT_RTOL) -> xr.Dataset:
+                   substep_limit=source.SUBSTEP_LIMIT, rtol=None,
+                   backend="compiled") -> xr.Dataset:
     """Integrate one material point to ``t_end`` in ``steps`` equal steps.
 
     ``model`` is a model class or its registered name; ``parameters`` a dict
@@ -26,15 +48,21 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     engineering rate ``(eps_xx, eps_yy, gamma_xy)`` [1/s] (plane stress) or a
     number (1D, uniaxial stress).  ``initial_stress`` has the matching shape
     [Pa]; ``initial_state`` maps state names to values (default: declared).
-    ``substep_limit`` is the largest ``lambda h`` of one source substep
-    (:mod:`tsph_core.source`): the default 1 is what the particle scheme
-    uses; 0.02 resolves the stiff initial layer after yield to ~1e-8.
-    ``rtol`` is the local error tolerance where the source is integrated
-    implicitly (:func:`tsph_core.source.adaptive_implicit`).
+    ``backend`` is ``"compiled"`` (ROS3P on the model's kernel, local
+    tolerance ``rtol``, default :data:`POINT_RTOL`; a model without a kernel
+    falls back to the reference) or ``"reference"`` (the NumPy sub-cycling;
+    ``substep_limit`` is the largest ``lambda h`` of one source substep,
+    the default 1 being what the particle scheme uses, and ``rtol``,
+    default :data:`tsph_core.source.POINT_RTOL`, the local tolerance where
+    the source is integrated implicitly,
+    :func:`tsph_core.source.adaptive_implicit`).
 
     Returns a Dataset over ``time`` with ``stress_*`` [Pa], every state
-    variable, and ``substeps`` (the number of source substeps per step).
+    variable, and ``substeps`` (the number of source substeps, or ROS3P
+    steps, per step).
     """
+    if backend not in ("compiled", "reference"):
+        raise ValueError(f"backend must be 'compiled' or 'reference', not {backend!r}")
     cls = registry.load(model) if isinstance(model, str) else model
     prm = parameters if isinstance(parameters, cls.Parameters) else cls.Parameters(**parameters)
     rate = np.atleast_1d(np.asarray(strain_rate, dtype=float))
@@ -53,8 +81,46 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
         state[0, names.index(k)] = v
     dt = t_end / steps
     rate = rate.reshape(1, ns)
+    used = "compiled" if backend == "compiled" and pointwise.has_kernel(cls) else "reference"
+    if used == "compiled" and cls.has_source:
+        out_s, out_q, sub = _compiled(cls, prm, elastic, rate[0], stress[0], state[0], dt,
+                                      steps, POINT_RTOL if rtol is None else rtol)
+    else:
+        out_s, out_q, sub = _reference(cls, prm, elastic, rate, stress, state, dt, steps,
+                                       substep_limit, source.POINT_RTOL if rtol is None else rtol)
+    t = np.linspace(0.0, t_end, steps + 1)
+    data = {f"stress_{c}": ("time", out_s[:, i], {"units": "Pa", "long_name": f"stress {c}"})
+            for i, c in enumerate(STRESS_NAMES[dim])}
+    for j, sv in enumerate(cls.state):
+        data[sv.name] = ("time", out_q[:, j], {"units": sv.units, "long_name": sv.long_name})
+    data["substeps"] = ("time", sub, {"units": "1", "long_name": "source substeps in the step"})
+    return xr.Dataset(data, coords={"time": ("time", t, {"units": "s"})},
+                      attrs={"model": cls.name, "strain_rate": rate[0].tolist(),
+                             "backend": used})
+
+
+def _compiled(cls, prm, elastic, rate, stress, state, dt, steps, rtol):
+    """ROS3P along the path (:func:`tsph_core.pointwise.strain_path`)."""
+    ns, nq = stress.size, state.size
+    y = np.concatenate([stress, state]).astype(float)
+    out = np.empty((steps + 1, ns + nq))
+    sub = np.zeros(steps + 1, dtype=np.int64)
+    code, k = pointwise.strain_path(cls.kernel, np.ascontiguousarray(cls.pack(prm), dtype=float),
+                                    np.ascontiguousarray(elastic), elastic @ rate, y, nq, dt,
+                                    rtol, STIFF_LIMIT, MAX_STEPS, out, sub)
+    if code != pointwise.OK:
+        reason = ("gave a non-finite rate" if code == pointwise.NONFINITE
+                  else f"needed more than {MAX_STEPS} ROS3P steps in one step")
+        raise source.SourceIntegrationError(
+            [0], f"{reason} (model {cls.name}) at step {k}, t = {k * dt:.6g} s")
+    return out[:, :ns], out[:, ns:], sub
+
+
+def _reference(cls, prm, elastic, rate, stress, state, dt, steps, substep_limit, rtol):
+    """The NumPy sub-cycling of :mod:`tsph_core.source`, step by step."""
+    ns = stress.shape[1]
     out_s = np.empty((steps + 1, ns))
-    out_q = np.empty((steps + 1, len(names)))
+    out_q = np.empty((steps + 1, state.shape[1]))
     sub = np.zeros(steps + 1, dtype=np.int64)
     out_s[0], out_q[0] = stress[0], state[0]
     for k in range(1, steps + 1):
@@ -87,11 +153,4 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
             m = np.ones(1, dtype=np.int64)
             stress = stress + dt * rate @ elastic.T
         out_s[k], out_q[k], sub[k] = stress[0], state[0], m[0]
-    t = np.linspace(0.0, t_end, steps + 1)
-    data = {f"stress_{c}": ("time", out_s[:, i], {"units": "Pa", "long_name": f"stress {c}"})
-            for i, c in enumerate(STRESS_NAMES[dim])}
-    for j, sv in enumerate(cls.state):
-        data[sv.name] = ("time", out_q[:, j], {"units": sv.units, "long_name": sv.long_name})
-    data["substeps"] = ("time", sub, {"units": "1", "long_name": "source substeps in the step"})
-    return xr.Dataset(data, coords={"time": ("time", t, {"units": "s"})},
-                      attrs={"model": cls.name, "strain_rate": rate[0].tolist()})
+    return out_s, out_q, sub

@@ -63,6 +63,9 @@ E1, E2, E3 = 2.113248654051871, 1.0, 4.226497308103742e-01
 RTOL = 1e-4
 #: most steps one particle may take over one relaxation interval
 MAX_STEPS = 5000
+#: the stiffness cap of :func:`relax_one` (``stiff_limit``) never makes a step
+#: shorter than this fraction of the interval
+STIFF_LIMIT_STEPS_MIN = 1.0 / 200.0
 #: particles per parallel chunk (scratch arrays are allocated per chunk)
 CHUNK = 64
 
@@ -73,6 +76,9 @@ _v, _m = types.float64[::1], types.float64[:, ::1]
 _RELAX_SIG = types.int64(KERNEL_TYPE, _v, types.float64[:, :, ::1], types.int64[::1], _m, _v,
                          _m, _m, types.float64, types.float64, _v, types.int64[::1])
 _EVAL_SIG = types.Tuple((_m, _m))(KERNEL_TYPE, _v, _m, _m)
+_PATH_SIG = types.UniTuple(types.int64, 2)(KERNEL_TYPE, _v, _m, _v, _v, types.int64,
+                                           types.float64, types.float64, types.float64,
+                                           types.int64, _m, types.int64[::1])
 _ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
 
 #: status codes
@@ -100,8 +106,11 @@ def _plane(ns, j):
 
 
 @numba.njit(cache=True)
-def _rhs(kernel, prm, stiff, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
-    """f = (-D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
+def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
+    """f = (drive - D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
+
+    ``drive`` is the elastic stress rate ``D' eps_dot`` of a strain-driven
+    material point, zero for the relaxation at frozen strain.
 
     Plane stress: sigma = (xx, yy, 0, xy), eps_eng = (e_xx, e_yy, 2 e_xy);
     uniaxial stress: sigma = (xx, 0, 0, 0), eps_eng = e_xx."""
@@ -119,9 +128,9 @@ def _rhs(kernel, prm, stiff, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_ja
     if ns == 3:
         e0, e1, e2 = ep4[0], ep4[1], 2.0 * ep4[3]
         for i in range(3):
-            f[i] = -(stiff[i, 0] * e0 + stiff[i, 1] * e1 + stiff[i, 2] * e2)
+            f[i] = drive[i] - (stiff[i, 0] * e0 + stiff[i, 1] * e1 + stiff[i, 2] * e2)
     else:
-        f[0] = -stiff[0, 0] * ep4[0]
+        f[0] = drive[0] - stiff[0, 0] * ep4[0]
     for k in range(nq):
         f[ns + k] = qd[k]
     if want_jac:
@@ -180,13 +189,24 @@ def _solve(a, piv, b):
 
 
 @numba.njit(cache=True)
-def relax_one(kernel, prm, stiff, y, ns, nq, tau, rtol, floor, w):
+def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit=0.0,
+              max_steps=MAX_STEPS):
     """ROS3P over tau for one particle, in place on y; returns (status, steps).
 
-    ``w`` is scratch of :func:`_scratch`.  ``floor`` is the stress-scale floor
-    (1e-9 of the largest stiffness, as in :func:`tsph_core.source._scales`)."""
+    ``drive`` is the elastic stress rate (:func:`_rhs`): all zero for the
+    relaxation at frozen strain, where a particle below yield at the start
+    stays there and takes no step.  ``w`` is scratch of :func:`_scratch`.
+    ``floor`` is the stress-scale floor (1e-9 of the largest stiffness, as in
+    :func:`tsph_core.source._scales`).  ``stiff_limit`` > 0 caps each step at
+    ``lambda h <= stiff_limit``, ``lambda`` the row-sum norm of the Jacobian
+    scaled like the error norm, but never below
+    :data:`STIFF_LIMIT_STEPS_MIN` of ``tau`` (the material point; 0, no cap,
+    in the particle scheme).  More than ``max_steps`` steps is a failure."""
     sig4, qv, ep4, qd, jac4, f0, fs, u1, u2, u3, ys, est, scale, jac, m, piv = w
     k = ns + nq
+    driven = False
+    for i in range(ns):
+        driven = driven or drive[i] != 0.0
     smax = 0.0
     for i in range(ns):
         smax = max(smax, abs(y[i]))
@@ -199,13 +219,23 @@ def relax_one(kernel, prm, stiff, y, ns, nq, tau, rtol, floor, w):
     steps = 0
     fresh = False  # f0 and jac belong to the current y
     while t < tau * (1.0 - 1e-12):
-        if steps >= MAX_STEPS:
+        if steps >= max_steps:
             return TOO_MANY_STEPS, steps
         if not fresh:
-            active = _rhs(kernel, prm, stiff, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, True)
-            if not active and steps == 0:
+            active = _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac,
+                          True)
+            if not active and steps == 0 and not driven:
                 return OK, 0
             fresh = True
+            if stiff_limit > 0.0:
+                lam = 0.0
+                for i in range(k):
+                    row = 0.0
+                    for j in range(k):
+                        row += abs(jac[i, j]) * scale[j]
+                    lam = max(lam, row / scale[i])
+                if lam * h > stiff_limit:
+                    h = max(stiff_limit / lam, STIFF_LIMIT_STEPS_MIN * tau)
         h = min(h, tau - t)
         # A = I/(g h) - J, factorised once for the three stages
         for i in range(k):
@@ -219,13 +249,13 @@ def relax_one(kernel, prm, stiff, y, ns, nq, tau, rtol, floor, w):
         _solve(m, piv, u1)
         for i in range(k):
             ys[i] = y[i] + A21 * u1[i]
-        _rhs(kernel, prm, stiff, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
         for i in range(k):
             u2[i] = fs[i] + C21 / h * u1[i]
         _solve(m, piv, u2)
         for i in range(k):
             ys[i] = y[i] + A31 * u1[i] + A32 * u2[i]
-        _rhs(kernel, prm, stiff, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
         for i in range(k):
             u3[i] = fs[i] + (C31 * u1[i] + C32 * u2[i]) / h
         _solve(m, piv, u3)
@@ -281,6 +311,7 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
     floor = 1e-9 * np.abs(stiffs[0]).max()
     nchunk = (n + CHUNK - 1) // CHUNK
     counts = np.zeros(nchunk, dtype=np.int64)
+    frozen = np.zeros(ns)
     for c in prange(nchunk):
         w = _scratch(ns, nq)
         y = np.empty(ns + nq)
@@ -291,8 +322,8 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
                 old[a] = stress[i, a]
             for a in range(nq):
                 y[ns + a] = state[i, a]
-            code, steps = relax_one(kernel, prm, stiffs[stiff_id[i]], y, ns, nq, tau, rtol,
-                                    floor, w)
+            code, steps = relax_one(kernel, prm, stiffs[stiff_id[i]], frozen, y, ns, nq, tau,
+                                    rtol, floor, w)
             status[i] = code
             work[i] = 0.0
             if steps == 0 or code != OK:
@@ -310,6 +341,61 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
                 acc += 0.5 * (old[a] + y[a]) * d
             work[i] = volume[i] * acc
     return counts.sum()
+
+
+@numba.njit(_PATH_SIG, cache=True)
+def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_steps, out,
+                substeps):
+    """A material point driven at a constant strain rate, ``out[0] = y`` to ``out[-1]``.
+
+    Each of the ``out.shape[0] - 1`` intervals of length ``dt`` is one call
+    of :func:`relax_one` with the elastic stress rate ``drive = D eps_dot``
+    (error-controlled ROS3P steps).  An interval that starts below yield and
+    whose elastic trial ends above it is split at the crossing, found by
+    bisection on the elastic path, so that the kink of ``<F - F0>`` falls
+    on a step boundary.  ``substeps[k]`` is the number of ROS3P steps of interval k.
+    Returns ``(status, interval)``: :data:`OK` and the number of intervals,
+    or the error code and the interval that failed."""
+    ns = y.shape[0] - nq
+    w = _scratch(ns, nq)
+    sig4, qv, ep4, qd, jac4, f0, fs, u1, u2, u3, ys, est, scale, jac, m, piv = w
+    floor = 1e-9 * np.abs(stiff).max()
+    zero = np.zeros(ns)
+    for j in range(y.shape[0]):
+        out[0, j] = y[j]
+    substeps[0] = 0
+    for k in range(1, out.shape[0]):
+        tau = dt
+        if not _rhs(kernel, prm, stiff, zero, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, False):
+            for j in range(ns):
+                ys[j] = y[j] + dt * drive[j]
+            for j in range(nq):
+                ys[ns + j] = y[ns + j]
+            if _rhs(kernel, prm, stiff, zero, ys, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, False):
+                # the interval crosses the yield surface: go elastically to the
+                # crossing (bisection on the elastic path), so that the kink of
+                # <F - F0> falls on a step boundary
+                lo, hi = 0.0, 1.0
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    for j in range(ns):
+                        ys[j] = y[j] + mid * dt * drive[j]
+                    if _rhs(kernel, prm, stiff, zero, ys, ns, nq, sig4, qv, ep4, qd, jac4, f0,
+                            jac, False):
+                        hi = mid
+                    else:
+                        lo = mid
+                for j in range(ns):
+                    y[j] += hi * dt * drive[j]
+                tau = (1.0 - hi) * dt
+        code, steps = relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
+                                stiff_limit, max_steps)
+        substeps[k] = steps
+        if code != OK:
+            return code, k
+        for j in range(y.shape[0]):
+            out[k, j] = y[j]
+    return OK, out.shape[0] - 1
 
 
 @numba.njit(_EVAL_SIG, cache=True)
