@@ -314,9 +314,19 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
     frozen = np.zeros(ns)
     for c in prange(nchunk):
         w = _scratch(ns, nq)
+        sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y = np.empty(ns + nq)
         old = np.empty(ns)
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            # the yield check alone first: most particles are elastic, and
+            # this costs a fifth of a call of relax_one that takes no step
+            _to_tensor(stress[i], sig4)
+            for a in range(nq):
+                qv[a] = state[i, a]
+            status[i] = OK
+            work[i] = 0.0
+            if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
+                continue
             for a in range(ns):
                 y[a] = stress[i, a]
                 old[a] = stress[i, a]
