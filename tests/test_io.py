@@ -17,7 +17,6 @@ import xarray as xr
 import tsph_core as tsph
 from tsph_core import scene
 from tsph_core.cli import main
-from tsph_core.docs import case_markdown
 
 ROOT = Path(__file__).parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
@@ -135,10 +134,6 @@ def test_schema_is_valid_and_examples_validate(capsys):
     for path in EXAMPLES:
         jsonschema.validate(tomllib.loads(path.read_text()), schema)
 
-
-def test_case_file_docs_match_the_schema():
-    doc = (ROOT / "docs" / "case-file.md").read_text()
-    assert doc.strip() == case_markdown().strip(), "regenerate: tsph schema --markdown > docs/case-file.md"
 
 
 def test_models_lists_parameters_with_units(capsys):

@@ -1,5 +1,6 @@
 """tsph core: Taylor-SPH for waves, impact and viscoplastic failure in solids."""
 from .case import Case, load_case
+from .contract import ModelContractError, check_model
 from .model import ConstitutiveModel, ElasticParameters, StateVariable, elastic_matrix
 from .point import material_point
 from .recorder import open_result
@@ -11,10 +12,12 @@ __all__ = [
     "Case",
     "ConstitutiveModel",
     "ElasticParameters",
+    "ModelContractError",
     "NumericalFailure",
     "Simulation",
     "open_result",
     "StateVariable",
+    "check_model",
     "elastic_matrix",
     "load_case",
     "material_point",

@@ -20,7 +20,7 @@ from pydantic import (
     model_validator,
 )
 
-from . import loads, registry
+from . import contract, loads, registry
 
 
 class _Strict(BaseModel):
@@ -264,7 +264,7 @@ class Case(_Strict):
     def _resolve(self):
         try:
             cls = registry.load(self.material.model)
-        except registry.UnknownModelError as exc:
+        except registry.ModelError as exc:
             raise ValueError(f"material.model: {exc}") from None
         params = dict(self.material.model_extra or {})
         try:
@@ -274,6 +274,10 @@ class Case(_Strict):
                 f"material.{'.'.join(str(x) for x in e['loc'])}: {e['msg']}" for e in exc.errors()
             )
             raise ValueError(f"model {cls.name!r}: {problems}") from None
+        try:  # the contract's probe, with this case's parameters
+            contract.probe(cls, self._parameters)
+        except contract.ModelContractError as exc:
+            raise ValueError(f"material.model: {exc}") from None
         self._model = cls
         bar = self.geometry.kind == "bar"
         sides = ("left", "right") if bar else ("left", "right", "bottom", "top")

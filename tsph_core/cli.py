@@ -2,13 +2,15 @@
 
     tsph run CASE [-o OUT] [--quiet]     run a case, write its netCDF result
     tsph check CASE                      validate a case and summarise it
-    tsph models                          list installed models
+    tsph models [--check NAME]           list installed models, or check one
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
 
-Exit status: 0 success, 2 invalid input, 3 numerical failure.
+Exit status: 0 success, 2 invalid input (a model that breaks the model
+contract included), 3 numerical failure.  ``tsph --debug ...`` also prints
+the traceback behind an error.
 """
 from __future__ import annotations
 
@@ -27,7 +29,16 @@ class InputError(Exception):
     """Invalid input: reported in one paragraph, exit status 2."""
 
 
+#: set by ``--debug``: show the traceback behind an error (a plugin's own
+#: code included) as well as its one-paragraph message
+DEBUG = False
+
+
 def _fail(code: int, message: str) -> int:
+    if DEBUG and sys.exc_info()[1] is not None:
+        import traceback
+
+        traceback.print_exc()
     print(f"tsph: error: {message}", file=sys.stderr)
     return code
 
@@ -158,14 +169,27 @@ def cmd_models(args) -> int:
     from . import registry
     from .docs import model_table, models_markdown
 
+    if args.check:
+        registry.load(args.check)  # a ModelError is reported with exit status 2
+        print(f"{args.check}: meets the model contract (tsph_core.contract)")
+        return 0
     if args.markdown:
         print(models_markdown())
         return 0
     for name in registry.available():
+        found = registry.candidates(name)
         try:
             print(model_table(registry.load(name)))
-        except registry.UnknownModelError as exc:
-            print(f"{name}: {exc}\n")
+        except registry.DuplicateModelError as exc:
+            print(f"### `{name}`\n\n{exc}\n")
+            for ep in found:  # each candidate under its qualified name
+                try:
+                    print(model_table(registry.load(registry.qualified(ep)),
+                                      title=registry.qualified(ep)))
+                except registry.ModelError as err:
+                    print(f"### `{registry.qualified(ep)}`\n\nnot usable: {err}\n")
+        except registry.ModelError as exc:
+            print(f"### `{name}`\n\nnot usable: {exc}\n")
     return 0
 
 
@@ -185,7 +209,7 @@ def cmd_point(args) -> int:
     try:
         ds = material_point(args.model, params, args.strain_rate, args.t_end, args.steps,
                             initial_stress=args.initial_stress)
-    except registry.UnknownModelError as exc:
+    except registry.ModelError as exc:
         raise InputError(str(exc)) from None
     except ValidationError as exc:
         raise InputError(f"model {args.model!r}: {_validation_message(exc)}") from None
@@ -253,6 +277,8 @@ def cmd_plot(args) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="tsph", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks behind errors (a plugin's code included)")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a case file and write its netCDF result")
     p.add_argument("case")
@@ -264,6 +290,8 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("models", help="list installed models, parameters and state")
     p.add_argument("--markdown", action="store_true", help="print docs/models.md")
+    p.add_argument("--check", metavar="NAME",
+                   help="check one model against the model contract (exit 2 if it fails)")
     p.set_defaults(func=cmd_models)
     p = sub.add_parser("point", help="material-point driver: one particle, constant strain rate")
     p.add_argument("model", help="model name or module:Class")
@@ -298,9 +326,13 @@ def main(argv=None) -> int:
     p.add_argument("-o", "--output", help="PNG file")
     p.set_defaults(func=cmd_plot)
     args = parser.parse_args(argv)
+    global DEBUG
+    DEBUG = args.debug
+    from .registry import ModelError
+
     try:
         return args.func(args)
-    except InputError as exc:
+    except (InputError, ModelError) as exc:
         return _fail(EXIT_INPUT, str(exc))
     except KeyboardInterrupt:
         return _fail(130, "interrupted")

@@ -379,7 +379,7 @@ class CompiledIntegrator:
             stress[act], state[act] = source.relax(m, prm, stiff, s0, state[act], tau,
                                                    self.numerics.source_substep_limit)
         except source.SourceIntegrationError as exc:
-            raise exc.remap(act) from None
+            raise exc.remap(act) from exc.__cause__
         work = source.source_work(self.elastic, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 

@@ -207,7 +207,7 @@ class TaylorIntegrator:
             stress[act], state[act] = source.relax(
                 m, prm, stiff, s0, state[act], tau, self.numerics.source_substep_limit)
         except source.SourceIntegrationError as exc:
-            raise exc.remap(act) from None
+            raise exc.remap(act) from exc.__cause__
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 
@@ -282,7 +282,7 @@ class TaylorIntegrator:
                     rv = sc.rv
                     heaviest = [rv.indices[a + np.argmax(np.abs(rv.interp[a:b]))]
                                 for a, b in zip(rv.indptr[i], rv.indptr[i + 1])]
-                    raise exc.remap(heaviest) from None
+                    raise exc.remap(heaviest) from exc.__cause__
         return s_half, q_half
 
     def _correct_source(self, stress, state, rate, s_half, q_half, dt):
@@ -317,7 +317,7 @@ class TaylorIntegrator:
                     m, prm, D, s_old[stiff], q_old[stiff], rate[stiff], dt,
                     source.substeps(np.maximum(own, lam_r[stiff]), dt, limit), method="midpoint")
             except source.SourceIntegrationError as exc:
-                raise exc.remap(stiff) from None
+                raise exc.remap(stiff) from exc.__cause__
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
 
 

@@ -148,7 +148,7 @@ class Simulation:
                 i = int(exc.rows[0])
                 raise NumericalFailure(self.step_count + 1, self.time + self.dt, i,
                                        f"stress_xx (viscoplastic source {exc.reason})",
-                                       float(r.stress[i, 0])) from None
+                                       float(r.stress[i, 0])) from exc.__cause__
             self.step_count += 1
             self.time = self.step_count * self.dt
             self._check()

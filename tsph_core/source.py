@@ -74,8 +74,11 @@ class SourceIntegrationError(RuntimeError):
         super().__init__(f"viscoplastic source: {self.rows.size} particle(s) {reason}")
 
     def remap(self, index):
-        """The same failure, with ``rows`` taken through ``index`` (``index[rows]``)."""
-        return SourceIntegrationError(np.asarray(index)[self.rows], self.reason)
+        """The same failure, with ``rows`` taken through ``index`` (``index[rows]``);
+        the exception behind it (a plugin's own, say) stays its ``__cause__``."""
+        new = SourceIntegrationError(np.asarray(index)[self.rows], self.reason)
+        new.__cause__ = self.__cause__
+        return new
 
 
 def relaxation(model, parameters, elastic, stress, state):
@@ -83,8 +86,41 @@ def relaxation(model, parameters, elastic, stress, state):
 
     Here and below ``elastic`` is one stiffness matrix D for all particles,
     or one per particle, shape ``(n, ns, ns)``."""
-    ep, qdot = model.source(parameters, stress, state)
+    ep, qdot = _checked_source(model, parameters, stress, state)
     return _apply(elastic, ep), qdot, ep
+
+
+def _checked_source(model, parameters, stress, state):
+    """``model.source``, with what it returns checked: an exception, a wrong
+    shape or a non-finite value is a :class:`SourceIntegrationError` naming
+    the model and the first particle concerned (exit status 3 in a run),
+    never a traceback or a silently broadcast result."""
+    name = getattr(model, "name", model)
+    try:
+        ep, qdot = model.source(parameters, stress, state)
+    except Exception as exc:
+        raise SourceIntegrationError(
+            [_first_raising(model, parameters, stress, state)],
+            f"made the model's source raise {type(exc).__name__}: {exc} (model {name})") from exc
+    ep, qdot = np.asarray(ep, dtype=float), np.asarray(qdot, dtype=float)
+    if ep.shape != stress.shape or qdot.shape != state.shape:
+        raise SourceIntegrationError(
+            [0], f"got rates of shapes {ep.shape} and {qdot.shape} from the model's source, "
+                 f"expected {stress.shape} and {state.shape} (model {name})")
+    bad = np.flatnonzero(~(np.isfinite(ep).all(axis=1) & np.isfinite(qdot).all(axis=1)))
+    if bad.size:
+        raise SourceIntegrationError(bad, f"gave a non-finite rate (model {name})")
+    return ep, qdot
+
+
+def _first_raising(model, parameters, stress, state) -> int:
+    """The first particle on which ``model.source`` raises alone (0 if none)."""
+    for i in range(stress.shape[0]):
+        try:
+            model.source(parameters, stress[i:i + 1], state[i:i + 1])
+        except Exception:
+            return i
+    return 0
 
 
 def _apply(elastic, x):
@@ -104,7 +140,17 @@ def active(model, parameters, stress, state) -> np.ndarray:
     check = getattr(model, "active", None)
     if check is None:
         return np.ones(stress.shape[0], dtype=bool)
-    return np.asarray(check(parameters, stress, state), dtype=bool)
+    try:
+        out = np.asarray(check(parameters, stress, state), dtype=bool)
+    except Exception as exc:
+        raise SourceIntegrationError(
+            [0], f"made the model's active raise {type(exc).__name__}: {exc} "
+                 f"(model {getattr(model, 'name', model)})") from None
+    if out.shape != (stress.shape[0],):
+        raise SourceIntegrationError(
+            [0], f"got a yield check of shape {out.shape} from the model's active, expected "
+                 f"{(stress.shape[0],)} (model {getattr(model, 'name', model)})")
+    return out
 
 
 def stiffness(model, parameters, elastic, stress, state, rate=None) -> np.ndarray:
@@ -231,7 +277,7 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
                 model, parameters, _take(elastic, redo), stress0[redo], state0[redo],
                 elastic_rate[redo], tau, rtol)
         except SourceIntegrationError as exc:
-            raise exc.remap(redo) from None
+            raise exc.remap(redo) from exc.__cause__
     return stress, state
 
 

@@ -135,6 +135,9 @@ class PerzynaCamClay:
 
     name = "perzyna_cam_clay"
     version = "1.0"
+    #: parameters of the contract's probe (tsph_core.contract): the seed's soil
+    example = dict(density=2000.0, E=8e7, nu=0.3, gamma=20.0, N=1.0, pc0=6e5, e0=1.0,
+                   kappa=0.08, M=1.2, **{"lambda": 1.0})
 
     class Parameters(ElasticParameters):
         """Perzyna modified Cam-Clay parameters (SI units)."""

@@ -90,6 +90,9 @@ class PerzynaVonMises:
 
     name = "perzyna_von_mises"
     version = "1.0"
+    #: parameters of the contract's probe (tsph_core.contract)
+    example = dict(density=2000.0, E=2e8, nu=0.3, gamma=5.0, N=1.0, sigma_y0=1e5, H=-2e6,
+                   sigma_y_min=2e4)
 
     class Parameters(ElasticParameters):
         """Perzyna von Mises parameters (SI units)."""
