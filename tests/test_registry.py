@@ -33,6 +33,21 @@ def test_plugin_example_imports_only_the_model_protocol():
     import ast
     from pathlib import Path
 
-    src = Path(__file__).parents[1] / "plugins_example" / "tsph_example_models" / "damped.py"
-    mods = {n.module for n in ast.walk(ast.parse(src.read_text())) if isinstance(n, ast.ImportFrom)}
-    assert {m for m in mods if m and m.startswith("tsph")} == {"tsph_core.model"}
+    pkg = Path(__file__).parents[1] / "plugins_example" / "tsph_example_models"
+    for src in pkg.glob("*.py"):
+        mods = {n.module for n in ast.walk(ast.parse(src.read_text()))
+                if isinstance(n, ast.ImportFrom)}
+        assert {m for m in mods if m and m.startswith("tsph")} <= {"tsph_core.model"}, src
+
+
+def test_plugin_example_is_installed_and_listed(capsys):
+    """The README's test command installs plugins_example: all five models
+    are listed, and tsph models exits 0."""
+    from tsph_core.cli import main
+
+    names = {"linear_elastic", "perzyna_von_mises", "perzyna_cam_clay",
+             "perzyna_drucker_prager", "maxwell_viscoelastic"}
+    assert names <= set(registry.available())
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"### `{n}`" in out for n in names) and "not usable" not in out
