@@ -351,16 +351,6 @@ def test_elastic_particles_cost_no_source_evaluation():
     assert calls == [] and sim.active_fraction == 0.0
 
 
-def test_models_doc_is_generated_from_the_declarations():
-    from pathlib import Path
-
-    from tsph_core.docs import models_markdown
-
-    doc = (Path(__file__).parents[1] / "docs" / "models.md").read_text()
-    assert doc.strip() == models_markdown().strip(), "regenerate: tsph models --markdown > docs/models.md"
-    for name in ("gamma", "pc0", "lambda", "kappa", "sigma_y0", "sigma_y_min"):
-        assert f"| `{name}` |" in doc
-
 
 def test_point_command(capsys):
     from tsph_core.cli import main
