@@ -16,7 +16,7 @@ def kinetic(volume: np.ndarray, density: float, velocity: np.ndarray) -> float:
 
 def strain(volume: np.ndarray, compliance: np.ndarray, stress: np.ndarray) -> float:
     """U = 1/2 sum_i V_i sigma_i . D^-1 sigma_i (elastic strain energy)."""
-    return 0.5 * float(np.sum(volume * np.einsum("ik,kl,il->i", stress, compliance, stress)))
+    return 0.5 * float(np.sum(volume * np.sum((stress @ compliance) * stress, axis=1)))
 
 
 def checkerboard(nx: int, ny: int) -> np.ndarray:

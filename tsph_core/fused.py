@@ -31,6 +31,9 @@ from .boundary import is_free
 from .integrator import held_stiffness
 from .scene import Scene
 
+#: virtual particles per parallel chunk of step 1 (scratch allocated per chunk)
+CHUNK = 256
+
 
 @numba.njit(parallel=True, cache=True)
 def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
@@ -65,33 +68,37 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
             u[i, c] = velocity[i, c]
         for c in range(ns):
             u[i, dim + c] = stress[i, c]
-    # step 1: real (t^n) -> virtual (t^{n+1/2})
-    for j in prange(nv):
-        val = np.zeros(nc)
-        gr = np.zeros((nc, dim))
-        for k in range(rv_ptr[j], rv_ptr[j + 1]):
-            src = rv_idx[k]
-            w = rv_w[k]
-            for c in range(nc):
-                f = u[src, c]
-                val[c] += w * f
-                for e in range(dim):
-                    gr[c, e] += f * rv_g[k, e]
+    # step 1: real (t^n) -> virtual (t^{n+1/2}), in chunks so that the
+    # scratch is allocated once per chunk, not once per particle
+    for ch in prange((nv + CHUNK - 1) // CHUNK):
+        val = np.empty(nc)
+        gr = np.empty((nc, dim))
         rate = np.empty(ns)
-        if dim == 1:
-            uh[j, 0] = val[0] + 0.5 * dt * inv_rho * gr[1, 0]
-            rate[0] = gr[0, 0]
-        else:
-            uh[j, 0] = val[0] + 0.5 * dt * inv_rho * (gr[2, 0] + gr[4, 1])
-            uh[j, 1] = val[1] + 0.5 * dt * inv_rho * (gr[4, 0] + gr[3, 1])
-            rate[0] = gr[0, 0]
-            rate[1] = gr[1, 1]
-            rate[2] = gr[0, 1] + gr[1, 0]
-        for c in range(ns):
-            acc = 0.0
-            for e in range(ns):
-                acc += D[c, e] * rate[e]
-            uh[j, dim + c] = val[dim + c] + 0.5 * dt * acc
+        for j in range(ch * CHUNK, min(nv, (ch + 1) * CHUNK)):
+            val[:] = 0.0
+            gr[:, :] = 0.0
+            for k in range(rv_ptr[j], rv_ptr[j + 1]):
+                src = rv_idx[k]
+                w = rv_w[k]
+                for c in range(nc):
+                    f = u[src, c]
+                    val[c] += w * f
+                    for e in range(dim):
+                        gr[c, e] += f * rv_g[k, e]
+            if dim == 1:
+                uh[j, 0] = val[0] + 0.5 * dt * inv_rho * gr[1, 0]
+                rate[0] = gr[0, 0]
+            else:
+                uh[j, 0] = val[0] + 0.5 * dt * inv_rho * (gr[2, 0] + gr[4, 1])
+                uh[j, 1] = val[1] + 0.5 * dt * inv_rho * (gr[4, 0] + gr[3, 1])
+                rate[0] = gr[0, 0]
+                rate[1] = gr[1, 1]
+                rate[2] = gr[0, 1] + gr[1, 0]
+            for c in range(ns):
+                acc = 0.0
+                for e in range(ns):
+                    acc += D[c, e] * rate[e]
+                uh[j, dim + c] = val[dim + c] + 0.5 * dt * acc
     # step 2: gradients at the real particles from the virtual data
     for i in prange(nr):
         for c in range(nc):
@@ -106,14 +113,13 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     # boundary closure: each (row, component) entry is written once
     for q in prange(cl_row.size):
         i, c = cl_row[q], cl_comp[q]
-        acc = np.zeros(dim)
+        for e in range(dim):
+            g2[i, c, e] = 0.0
         for k in range(cl_ptr[q], cl_ptr[q + 1]):
             src = cl_src[k]
             f = uh[src, c] if src >= 0 else f_half[cl_slot[-1 - src]]
             for e in range(dim):
-                acc[e] += f * cl_grad[k, e]
-        for e in range(dim):
-            g2[i, c, e] = acc[e]
+                g2[i, c, e] += f * cl_grad[k, e]
     for i in prange(nr):
         if dim == 1:
             strain_rate[i, 0] = g2[i, 0, 0]
