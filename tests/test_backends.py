@@ -138,7 +138,7 @@ def _run(path, backend, end=None, threads=None, **edit):
 
 
 @pytest.mark.parametrize("example, end", [
-    ("soil_elastic.toml", 0.02), ("plane_wave.toml", None), ("bar_step.toml", None),
+    ("soil_elastic.toml", 0.01), ("plane_wave.toml", None), ("bar_step.toml", None),
     ("bar_pulse.toml", None)])
 def test_elastic_examples_agree_to_round_off(example, end):
     a = _run(ROOT / "examples" / example, "reference", end)

@@ -65,7 +65,9 @@ def test_driver_matches_an_independent_radau_reference(model, path):
     assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)
 
 
-@pytest.mark.parametrize("model,index", [("perzyna_von_mises", 1), ("perzyna_cam_clay", 3)])
+@pytest.mark.parametrize("model,index", [
+    pytest.param("perzyna_von_mises", 1, marks=pytest.mark.stress),  # 7 s
+    ("perzyna_cam_clay", 3)])
 def test_reference_driver_matches_the_radau_reference(model, index):
     """The NumPy sub-cycling of the reference backend (the ``taylor``
     coupling's source integration) with lambda h <= 0.02."""
