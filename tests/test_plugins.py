@@ -93,11 +93,13 @@ def site(tmp_path, monkeypatch):
     root = tmp_path / "site"
     root.mkdir()
     monkeypatch.syspath_prepend(str(root))
+    installed = []
 
     def install(dist, entries, modules):
         for mod, text in modules.items():
             (root / f"{mod}.py").write_text(text)
             monkeypatch.delitem(sys.modules, mod, raising=False)  # a fresh import
+            installed.append(mod)
         info = root / f"{dist.replace('-', '_')}-1.0.dist-info"
         info.mkdir()
         (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
@@ -106,8 +108,8 @@ def site(tmp_path, monkeypatch):
         registry.clear_cache()
 
     yield install
-    for mod in [m for m in sys.modules if m.endswith("_mod")]:
-        del sys.modules[mod]
+    for mod in installed:
+        sys.modules.pop(mod, None)
     registry.clear_cache()
 
 

@@ -117,7 +117,7 @@ def probe(cls, parameters, origin: str | None = None) -> None:
 def probe_stresses(E: float, ns: int) -> np.ndarray:
     """40 probe stresses [Pa]: 8 directions x 5 magnitudes, 1e-6 E to 1e-2 E."""
     if ns == 1:
-        dirs = np.array([[-1.0], [1.0], [-1.0], [1.0], [-0.5], [0.5], [-2.0], [2.0]])
+        dirs = np.array([[-1.0], [1.0], [-0.25], [0.25], [-0.5], [0.5], [-2.0], [2.0]])
     else:
         dirs = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, -1.0, 0.0],
                          [0.0, 0.0, 1.0], [-1.0, -0.3, 0.4], [0.6, 0.4, 0.8],
