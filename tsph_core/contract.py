@@ -284,8 +284,8 @@ def _jacobian_agrees(cls, prm, stress, state, fail):
 
     def rates(sig4, q):
         e, r = np.empty(4), np.empty(nq)
-        cls.kernel(packed, sig4, q, e, r, np.empty((k, k)), False)
-        return np.concatenate([e, r])
+        on = cls.kernel(packed, sig4, q, e, r, np.empty((k, k)), False)
+        return np.concatenate([e, r]), on
 
     for i in range(stress.shape[0]):
         sig4 = np.zeros(4)
@@ -298,6 +298,7 @@ def _jacobian_agrees(cls, prm, stress, state, fail):
             fail(f"`kernel` raised {type(exc).__name__}: {exc}")
         size = np.concatenate([np.full(4, np.abs(sig4).max()), np.abs(q) + 1e-3])
         fd = np.empty((k, k))
+        straddles = False  # a difference across the yield surface measures the kink
         for b in range(k):
             h = 1e-6 * size[b]
             up_s, dn_s, up_q, dn_q = sig4.copy(), sig4.copy(), q.copy(), q.copy()
@@ -307,7 +308,11 @@ def _jacobian_agrees(cls, prm, stress, state, fail):
             else:
                 up_q[b - 4] += h
                 dn_q[b - 4] -= h
-            fd[:, b] = (rates(up_s, up_q) - rates(dn_s, dn_q)) / (2 * h)
+            (up, on_up), (dn, on_dn) = rates(up_s, up_q), rates(dn_s, dn_q)
+            straddles |= not (on_up and on_dn)
+            fd[:, b] = (up - dn) / (2 * h)
+        if straddles:
+            continue
         scaled = np.abs(jac - fd) * size
         ref = max(np.abs(fd * size).max(), 1e-300)
         if not scaled.max() <= JACOBIAN_RTOL * ref:
