@@ -7,12 +7,12 @@ from tsph_core import loads
 
 
 def test_time_functions():
-    assert loads.Constant(2.0)(5.0) == 2.0
-    r = loads.Ramp(-1.0, 0.05)
+    assert loads.ConstantLoad(kind="constant", value=2.0)(5.0) == 2.0
+    r = loads.RampLoad(kind="ramp", value=-1.0, t0=0.05)
     assert (r(0.0), r(0.025), r(0.05), r(1.0)) == (0.0, -0.5, -1.0, -1.0)
-    p = loads.Pulse(3.0, 0.2)
+    p = loads.PulseLoad(kind="pulse", value=3.0, duration=0.2)
     assert p(0.1) == pytest.approx(3.0) and p(0.05) == pytest.approx(1.5) and p(0.2) == 0.0
-    t = loads.Table((0.0, 1.0, 3.0), (0.0, 2.0, -2.0))
+    t = loads.TableLoad(kind="table", t=[0.0, 1.0, 3.0], values=[0.0, 2.0, -2.0])
     assert (t(0.5), t(2.0), t(9.0)) == (1.0, 0.0, -2.0)
 
 

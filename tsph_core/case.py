@@ -20,7 +20,8 @@ from pydantic import (
     model_validator,
 )
 
-from . import contract, loads, registry
+from . import contract, registry
+from .loads import Load
 
 
 class _Strict(BaseModel):
@@ -46,61 +47,6 @@ class RectangleGeometry(_Strict):
 
 
 Geometry = Annotated[Union[BarGeometry, RectangleGeometry], Field(discriminator="kind")]
-
-
-class ConstantLoad(_Strict):
-    kind: Literal["constant"]
-    value: float = Field(description="value [SI unit of the quantity]")
-
-    def build(self):
-        return loads.Constant(self.value)
-
-
-class RampLoad(_Strict):
-    kind: Literal["ramp"]
-    value: float = Field(description="value reached at t0 and held [SI]")
-    t0: float = Field(gt=0, description="ramp time [s]")
-
-    def build(self):
-        return loads.Ramp(self.value, self.t0)
-
-
-class PulseLoad(_Strict):
-    kind: Literal["pulse"]
-    value: float = Field(description="peak value of value*sin^2(pi t/duration) [SI]")
-    duration: float = Field(gt=0, description="pulse duration [s]")
-
-    def build(self):
-        return loads.Pulse(self.value, self.duration)
-
-
-class TableLoad(_Strict):
-    kind: Literal["table"]
-    t: list[float] = Field(min_length=2, description="times, increasing [s]")
-    values: list[float] = Field(min_length=2, description="values at those times [SI]")
-
-    @model_validator(mode="after")
-    def _check(self):
-        if len(self.t) != len(self.values):
-            raise ValueError("t and values must have the same length")
-        if any(b <= a for a, b in zip(self.t, self.t[1:])):
-            raise ValueError("t must be strictly increasing")
-        return self
-
-    def build(self):
-        return loads.Table(tuple(self.t), tuple(self.values))
-
-
-Load = Union[
-    float,
-    Annotated[
-        Union[ConstantLoad, RampLoad, PulseLoad, TableLoad], Field(discriminator="kind")
-    ],
-]
-
-
-def build_load(spec):
-    return loads.Constant(float(spec)) if isinstance(spec, (int, float)) else spec.build()
 
 
 class Boundary(_Strict):

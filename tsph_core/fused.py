@@ -232,9 +232,9 @@ class CompiledIntegrator:
 
     def __init__(self, scene: Scene, elastic, density, boundary, model=None, parameters=None,
                  numerics=None):
-        from .integrator import Numerics
+        from .integrator import StepOptions
 
-        self.numerics = numerics or Numerics()
+        self.numerics = numerics or StepOptions()
         if self.numerics.filter_order != 4 or self.numerics.hourglass:
             raise ValueError("the compiled backend implements the fourth-order filter "
                              "without hourglass stiffness; use backend = 'reference'")

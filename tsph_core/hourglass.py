@@ -40,7 +40,7 @@ one) lets a mode that the loading keeps pushing drift without bound.
 column of the elastic soil sample comes within 12-18 % of the FE solution
 at 21 x 41 and 41 x 81, but the linear step then grows by 1e-5 to 6e-4 per
 step whenever a side has a prescribed velocity (docs/numerics.md,
-"Boundary odd-even modes").  ``Numerics.hourglass`` is therefore not in
+"Boundary odd-even modes").  ``StepOptions.hourglass`` is therefore not in
 the case file.  :func:`build` is still used by every run: ``H`` measures
 the spurious-mode energy (:func:`tsph_core.energy.spurious`).
 """

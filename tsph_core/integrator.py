@@ -70,8 +70,10 @@ def stress_divergence(grad_s: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class Numerics:
-    """Stabilisation settings (see docs/numerics.md)."""
+class StepOptions:
+    """The integrators' settings, derived from the case file's ``[numerics]``
+    (:class:`tsph_core.case.Numerics`) by :class:`tsph_core.simulation.Simulation`
+    (see docs/numerics.md)."""
 
     #: filter strength eps applied in each step (the case file's
     #: ``filter_strength`` times the Courant number)
@@ -103,7 +105,7 @@ class TaylorIntegrator:
         boundary: BoundaryConditions,
         model=None,
         parameters=None,
-        numerics: Numerics | None = None,
+        numerics: StepOptions | None = None,
     ):
         self.scene = scene
         self.elastic = elastic
@@ -111,7 +113,7 @@ class TaylorIntegrator:
         self.boundary = boundary
         self.model = model
         self.parameters = parameters
-        self.numerics = numerics or Numerics()
+        self.numerics = numerics or StepOptions()
         self.dim = scene.dim
         #: viscoplastic work dissipated in the last step and the fraction of
         #: particles above yield in it (zero for a model without a source)

@@ -1,38 +1,48 @@
-"""Time functions for prescribed boundary values (SI units of the quantity)."""
+"""Time functions of prescribed boundary values (SI units of the quantity).
+
+Each class is both the case file's validated ``{ kind = ... }`` table (its
+fields and their descriptions are the schema of docs/case-file.md) and the
+function ``f(t)`` the integrators call: one place for each formula.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated, Literal, Union
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
-@dataclass(frozen=True)
-class Constant:
+class _Load(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ConstantLoad(_Load):
     """f(t) = value."""
 
-    value: float
+    kind: Literal["constant"]
+    value: float = Field(description="value [SI unit of the quantity]")
 
     def __call__(self, t: float) -> float:
         return self.value
 
 
-@dataclass(frozen=True)
-class Ramp:
+class RampLoad(_Load):
     """f(t) = value * min(t / t0, 1): linear from 0 to ``value`` at ``t0``, then held."""
 
-    value: float
-    t0: float
+    kind: Literal["ramp"]
+    value: float = Field(description="value reached at t0 and held [SI]")
+    t0: float = Field(gt=0, description="ramp time [s]")
 
     def __call__(self, t: float) -> float:
         return self.value * min(max(t, 0.0) / self.t0, 1.0)
 
 
-@dataclass(frozen=True)
-class Pulse:
+class PulseLoad(_Load):
     """f(t) = value * sin^2(pi t / duration) for 0 <= t < duration, else 0."""
 
-    value: float
-    duration: float
+    kind: Literal["pulse"]
+    value: float = Field(description="peak value of value*sin^2(pi t/duration) [SI]")
+    duration: float = Field(gt=0, description="pulse duration [s]")
 
     def __call__(self, t: float) -> float:
         if 0.0 <= t < self.duration:
@@ -40,12 +50,34 @@ class Pulse:
         return 0.0
 
 
-@dataclass(frozen=True)
-class Table:
+class TableLoad(_Load):
     """Piecewise-linear interpolation of (t, value) pairs, held constant outside."""
 
-    t: tuple[float, ...]
-    values: tuple[float, ...]
+    kind: Literal["table"]
+    t: tuple[float, ...] = Field(min_length=2, description="times, increasing [s]")
+    values: tuple[float, ...] = Field(min_length=2, description="values at those times [SI]")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if len(self.t) != len(self.values):
+            raise ValueError("t and values must have the same length")
+        if any(b <= a for a, b in zip(self.t, self.t[1:])):
+            raise ValueError("t must be strictly increasing")
+        return self
 
     def __call__(self, t: float) -> float:
         return float(np.interp(t, self.t, self.values))
+
+
+#: a prescribed value in a case file: a number (constant) or one of the tables above
+Load = Union[
+    float,
+    Annotated[
+        Union[ConstantLoad, RampLoad, PulseLoad, TableLoad], Field(discriminator="kind")
+    ],
+]
+
+
+def build_load(spec):
+    """The time function of a case file's load: a number is a constant."""
+    return ConstantLoad(kind="constant", value=float(spec)) if isinstance(spec, (int, float)) else spec

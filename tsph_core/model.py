@@ -73,6 +73,10 @@ from pydantic import BaseModel, ConfigDict, Field
 #: ``source`` only; 2 adds the optional pointwise ``pack``/``kernel``
 PROTOCOL_VERSION = 2
 
+#: the in-plane stress components, in the order of the stress arrays (the
+#: rows of the elastic matrix): uniaxial stress (1D) and plane stress (2D)
+STRESS_COMPONENTS = {1: ("xx",), 2: ("xx", "yy", "xy")}
+
 _vec = types.float64[::1]
 #: the signature every pointwise kernel is compiled with (see above)
 KERNEL_SIGNATURE = types.boolean(_vec, _vec, _vec, _vec, _vec, types.float64[:, ::1],

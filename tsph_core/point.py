@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 
 from . import pointwise, registry, source
-from .model import elastic_matrix
+from .model import STRESS_COMPONENTS, elastic_matrix
 
 #: local error tolerance of the compiled material point (scaled max norm of
 #: :func:`tsph_core.pointwise.relax_one`): every path of tests/test_models.py,
@@ -33,9 +33,6 @@ STIFF_LIMIT = 0.1
 #: most ROS3P steps in one of the ``steps`` intervals (the tension cut-off
 #: path of tests/test_models.py takes up to 6,000 at 1,000 intervals)
 MAX_STEPS = 200_000
-
-STRESS_NAMES = {1: ("xx",), 2: ("xx", "yy", "xy")}
-
 
 def material_point(model, parameters, strain_rate, t_end, steps=1000,
                    initial_stress=None, initial_state=None,
@@ -90,7 +87,7 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
                                        substep_limit, source.POINT_RTOL if rtol is None else rtol)
     t = np.linspace(0.0, t_end, steps + 1)
     data = {f"stress_{c}": ("time", out_s[:, i], {"units": "Pa", "long_name": f"stress {c}"})
-            for i, c in enumerate(STRESS_NAMES[dim])}
+            for i, c in enumerate(STRESS_COMPONENTS[dim])}
     for j, sv in enumerate(cls.state):
         data[sv.name] = ("time", out_q[:, j], {"units": sv.units, "long_name": sv.long_name})
     data["substeps"] = ("time", sub, {"units": "1", "long_name": "source substeps in the step"})

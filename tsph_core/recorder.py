@@ -35,8 +35,9 @@ import netCDF4  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
+from .model import STRESS_COMPONENTS  # noqa: E402
+
 AXES = ("x", "y")
-STRESS = ("xx", "yy", "xy")
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ def field_variables(sim, requested: list[str]) -> list[Variable]:
             out += [Variable(f"displacement_{a}", "m", f"displacement, {a} component",
                              lambda s, c=c: s.displacement[:, c]) for c, a in enumerate(AXES[:dim])]
         elif group == "stress":
-            comps = STRESS[:1] if dim == 1 else STRESS
+            comps = STRESS_COMPONENTS[dim]
             out += [Variable(f"stress_{k}", "Pa", f"Cauchy stress {k} (tension positive)",
                              lambda s, c=c: s.real.stress[:, c]) for c, k in enumerate(comps)]
         else:

@@ -10,9 +10,10 @@ import numpy as np
 from . import energy, scene as scene_mod, source
 from .fused import CompiledIntegrator, first_bad
 from .boundary import compile_boundary
-from .case import Case, build_load
-from .integrator import Numerics, TaylorIntegrator
-from .model import elastic_matrix, wave_speed
+from .case import Case
+from .loads import build_load
+from .integrator import StepOptions, TaylorIntegrator
+from .model import STRESS_COMPONENTS, elastic_matrix, wave_speed
 from .recorder import Recorder, open_result
 
 
@@ -100,7 +101,7 @@ class Simulation:
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
-            Numerics(filter_eps=min(num.filter_strength * self.courant, 1.0),
+            StepOptions(filter_eps=min(num.filter_strength * self.courant, 1.0),
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
                      source_coupling=num.source_coupling),
@@ -180,7 +181,7 @@ class Simulation:
         r = self.real
         for name, field, limit, labels in (
             ("velocity", r.velocity, self._limits[0], "xy"),
-            ("stress", r.stress, self._limits[1], ("xx", "yy", "xy")),
+            ("stress", r.stress, self._limits[1], STRESS_COMPONENTS[self.scene.dim]),
             ("state", r.state, np.inf, [sv.name for sv in self.model.state]),
         ):
             k = first_bad(field, limit)  # catches NaN as well
