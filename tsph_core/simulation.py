@@ -108,7 +108,7 @@ class Simulation:
         )
         n = self.scene.real.n
         s0 = case.initial.stress
-        stress0 = [s0.xx] if dim == 1 else [s0.xx, s0.yy, s0.xy]
+        stress0 = [getattr(s0, c) for c in STRESS_COMPONENTS[dim]]
         state0 = [sv.initial_value(p) for sv in self.model.state]
         self.real = RealParticles(
             x=self.scene.real.x,
