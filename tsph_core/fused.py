@@ -367,8 +367,7 @@ class CompiledIntegrator:
         self.active_fraction = n / stress.shape[0]
         bad = np.flatnonzero(self._status)
         if bad.size:
-            reason = ("gave a non-finite rate" if self._status[bad[0]] == pointwise.NONFINITE
-                      else f"needed more than {pointwise.MAX_STEPS} steps")
+            reason = pointwise.failure(self._status[bad[0]], pointwise.MAX_STEPS)
             raise source.SourceIntegrationError(bad, f"{reason} (model {self.model.name})")
         return float(self._work.sum())
 

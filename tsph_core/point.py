@@ -106,8 +106,7 @@ def _compiled(cls, prm, elastic, rate, stress, state, dt, steps, rtol):
                                     np.ascontiguousarray(elastic), elastic @ rate, y, nq, dt,
                                     rtol, STIFF_LIMIT, MAX_STEPS, out, sub)
     if code != pointwise.OK:
-        reason = ("gave a non-finite rate" if code == pointwise.NONFINITE
-                  else f"needed more than {MAX_STEPS} ROS3P steps in one step")
+        reason = pointwise.failure(code, MAX_STEPS, "step")
         raise source.SourceIntegrationError(
             [0], f"{reason} (model {cls.name}) at step {k}, t = {k * dt:.6g} s")
     return out[:, :ns], out[:, ns:], sub

@@ -85,6 +85,13 @@ _ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
 OK, NONFINITE, TOO_MANY_STEPS = 0, 1, 2
 
 
+def failure(code: int, max_steps: int, interval: str = "interval") -> str:
+    """The words for a failed status ``code``, as SourceIntegrationError's reason."""
+    if code == NONFINITE:
+        return "gave a non-finite rate"
+    return f"needed more than {max_steps} ROS3P steps in one {interval}"
+
+
 @numba.njit(cache=True)
 def _to_tensor(stress, sig4):
     """In-plane stress -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); plane stress (xx, yy, 0, xy)."""
