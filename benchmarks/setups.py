@@ -9,9 +9,12 @@ travelling-wave solution of a sin^2 pulse of duration 0.2 L/c entering
 through a prescribed-velocity boundary, at t = 0.6 L/c (before any
 reflection).
 """
+import warnings
+
 import numpy as np
 
 import tsph_core as tsph
+from tsph_core.case import StabilityWarning
 
 #: the four boundary sets of the stability acceptance tests
 BOUNDARY_SETS = {
@@ -38,21 +41,26 @@ def boundary_set(name: str, dim: int) -> list[dict]:
 
 
 def elastic_case(dim: int, boundary: list[dict], n: int = 13, n_bar: int = 21,
-                 cfl: float = 0.5, end: float = 1.0, **numerics) -> tsph.Case:
+                 cfl: float = 0.5, end: float = 1.0, force: bool = False,
+                 **numerics) -> tsph.Case:
     """Linear elastic, E = rho = 1, nu = 0.3, on a unit bar of ``n_bar``
-    particles (dim 1) or a unit square of ``n x n`` (dim 2)."""
+    particles (dim 1) or a unit square of ``n x n`` (dim 2).  ``force``
+    accepts a cfl or h_factor outside the stability map's range."""
     geometry = (
         {"kind": "bar", "length": 1.0, "n": n_bar}
         if dim == 1
         else {"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": n, "ny": n}
     )
-    return tsph.Case(
+    data = dict(
         geometry=geometry,
         material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
         time={"end": end, "cfl": cfl},
         boundary=boundary,
         numerics=numerics,
     )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        return tsph.Case.model_validate(data, context={"force": force})
 
 
 E, RHO, NU, L, V0 = 1.0, 1.0, 0.3, 1.0, 1.0

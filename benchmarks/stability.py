@@ -42,7 +42,7 @@ def main():
         for cfl in CFLS:
             radii = {}
             for b in BOUNDARY_SETS:
-                case = elastic_case(dim, boundary_set(b, dim), cfl=cfl,
+                case = elastic_case(dim, boundary_set(b, dim), cfl=cfl, force=True,
                                     h_factor=a.h_factor, filter_strength=a.filter,
                                     boundary_closure=not a.no_closure)
                 radii[b] = spectral_radius(step_matrix(tsph.Simulation(case))) - 1

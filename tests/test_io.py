@@ -89,9 +89,10 @@ def test_killed_run_leaves_a_readable_file(tmp_path):
     text = text.replace("end = 0.2 ", "end = 50.0 ").replace("field_interval = 0.02",
                                                               "field_interval = 0.002")
     case.write_text(text)
-    out = tmp_path / "long.nc"
+    target = tmp_path / "long.nc"
+    out = tsph.partial_path(target)  # where a run writes until it completes
     proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case), "-o",
-                             str(out), "--quiet"], stderr=subprocess.PIPE)
+                             str(target), "--quiet"], stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
         while _snapshots(out) < 3 and time.monotonic() < deadline:
@@ -104,6 +105,7 @@ def test_killed_run_leaves_a_readable_file(tmp_path):
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
+    assert not target.exists()
     # a kill inside a record's write leaves that one record without a time;
     # open_result leaves it out and keeps every complete one
     raw = xr.open_dataset(out, group="fields").sizes["time"]
@@ -173,7 +175,8 @@ def _failed_run(tmp_path, capsys, text, variable):
                   + r" = \S+ at real particle (\d+)", err)
     assert m, err
     step, t, particle = int(m.group(1)), float(m.group(2)), int(m.group(3))
-    tree = tsph.open_result(out)
+    assert not out.exists()  # nothing at the output: the run did not complete
+    tree = tsph.open_result(tsph.partial_path(out))
     assert tree.attrs["status"] == "failed"
     hist = tree["history"].ds
     # everything up to the step before the failure is in the file

@@ -172,7 +172,7 @@ def test_failure_only_reached_in_the_run_exits_3(failure, message, site, tmp_pat
     err = capsys.readouterr().err
     assert "Traceback" not in err and message in err, err
     assert "at step" in err and "real particle" in err
-    with tsph.open_result(out) as tree:
+    with tsph.open_result(tsph.partial_path(out)) as tree:
         assert tree.attrs["status"] == "failed"
 
 

@@ -95,3 +95,29 @@ def test_energy_does_not_grow_in_200000_steps(bset, rng):
     e0 = total(sim)
     sim.step(200_000)
     assert total(sim) <= e0 * (1 + 1e-10)
+
+
+def test_the_accepted_region_of_the_stability_map_is_stable():
+    """Points drawn at random inside the case file's accepted (cfl, h_factor)
+    region (tsph_core.case.CFL_RANGE, H_FACTOR_RANGE, from the map of
+    benchmarks/stability_map.py): the one-step map's spectral radius is at
+    most 1 for every boundary set drawn, in 1D and 2D."""
+    from tsph_core.case import CFL_RANGE, H_FACTOR_RANGE
+
+    rng = np.random.default_rng(12)
+    sets = list(BOUNDARY_SETS)
+    for dim in (1, 1, 2, 2):
+        cfl, h = rng.uniform(*CFL_RANGE), rng.uniform(*H_FACTOR_RANGE)
+        bset = sets[rng.integers(len(sets))]
+        sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl, h_factor=h))
+        assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10, (dim, bset, cfl, h)
+
+
+def test_the_region_outside_is_refused_and_is_unstable():
+    """Just outside the accepted region the case file refuses, and the map's
+    measurement says why: h_factor 1.2 at cfl 0.1 grows in 1D."""
+    with pytest.raises(ValueError, match="numerics.h_factor = 1.2 is outside"):
+        elastic_case(1, boundary_set("free", 1), cfl=0.1, h_factor=1.2)
+    sim = tsph.Simulation(elastic_case(1, boundary_set("free", 1), cfl=0.1, h_factor=1.2,
+                                       force=True))
+    assert spectral_radius(step_matrix(sim)) > 1 + 1e-6

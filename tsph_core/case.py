@@ -7,43 +7,69 @@ are validated by that model's own ``Parameters`` class.
 from __future__ import annotations
 
 import json
+import math
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
+import numpy as np
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
     PrivateAttr,
     ValidationError,
+    ValidationInfo,
     model_validator,
 )
 
 from . import contract, registry
 from .loads import Load
+from .model import Real, wave_speed
+
+#: a count in a case file: an integer, never a boolean or a float
+Count = Annotated[int, Field(strict=True)]
+
+#: Courant numbers c dt / spacing outside this range are refused (``time.cfl``
+#: and ``time.dt`` alike) unless the case is validated with ``force``.  The
+#: stability map (benchmarks/stability_map.py, docs/stability.md) measures
+#: every boundary set stable for cfl 0.1-1.0 at h_factor 0.8-1.0 (1.1 at
+#: h_factor 1.0); 0.9 keeps a margin below the sharp limit, and nothing
+#: below 0.1 was measured
+CFL_RANGE = (0.1, 0.9)
+STABLE_CFL = CFL_RANGE[1]
+#: accepted range of ``numerics.h_factor`` outside ``force``: 1.2 grows in 1D
+#: at cfl 0.1-0.3, 1.5 for every cfl (docs/stability.md)
+H_FACTOR_RANGE = (0.8, 1.0)
+#: length of a geometry: at least a micrometre, at most a thousand kilometres [m]
+LENGTH_RANGE = (1e-6, 1e6)
+
+
+class StabilityWarning(UserWarning):
+    """A forced case outside the measured stable region (docs/stability.md)."""
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class BarGeometry(_Strict):
     """1D bar on [0, length], uniaxial stress."""
 
     kind: Literal["bar"]
-    length: float = Field(gt=0, description="bar length [m]")
-    n: int = Field(ge=3, description="number of real particles, ends included")
+    length: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="bar length [m]")
+    n: Count = Field(ge=3, description="number of real particles, ends included")
 
 
 class RectangleGeometry(_Strict):
     """2D rectangle [0, width] x [0, height], plane stress, square lattice."""
 
     kind: Literal["rectangle"]
-    width: float = Field(gt=0, description="width along x [m]")
-    height: float = Field(gt=0, description="height along y [m]")
-    nx: int = Field(ge=3, description="real particles along x, sides included")
-    ny: int = Field(ge=3, description="real particles along y, sides included")
+    width: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="width along x [m]")
+    height: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="height along y [m]")
+    nx: Count = Field(ge=3, description="real particles along x, sides included")
+    ny: Count = Field(ge=3, description="real particles along y, sides included")
 
 
 Geometry = Annotated[Union[BarGeometry, RectangleGeometry], Field(discriminator="kind")]
@@ -62,24 +88,33 @@ class Boundary(_Strict):
 
 
 class Time(_Strict):
-    end: float = Field(gt=0, description="end time [s]; reached exactly")
-    cfl: float = Field(
-        default=0.5, gt=0, le=0.9,
-        description="Courant number: dt = cfl * spacing / wave speed [-]",
+    end: Real = Field(gt=0, description="end time [s]; reached exactly")
+    cfl: Real = Field(
+        default=0.5, gt=0,
+        description=f"Courant number: dt = cfl * spacing / wave speed; in [{CFL_RANGE[0]}, "
+        f"{CFL_RANGE[1]}], the measured stable range (docs/stability.md) [-]",
     )
-    dt: float | None = Field(
-        default=None, gt=0, description="fixed time step [s]; overrides cfl if given"
+    dt: Real | None = Field(
+        default=None, gt=0,
+        description=f"fixed time step [s]; overrides cfl if given; its Courant number must "
+        f"lie in the range of cfl",
+    )
+    max_steps: Count = Field(
+        default=10_000_000, ge=1,
+        description="the most steps a run may take: a guard against an end time or a time "
+        "step off by orders of magnitude [-]",
     )
 
 
 class Numerics(_Strict):
-    h_factor: float = Field(
-        default=1.0, ge=0.8, le=1.5,
-        description="smoothing length h = h_factor * spacing [-]; support is 2h.  Only 1.0 "
-        "is measured stable for every boundary set and cfl with the default filter (1.2 "
-        "grows about 1.5e-5 per step in 1D at cfl 0.1; docs/numerics.md)",
+    h_factor: Real = Field(
+        default=1.0, gt=0,
+        description=f"smoothing length h = h_factor * spacing [-]; support is 2h.  Accepted "
+        f"in [{H_FACTOR_RANGE[0]}, {H_FACTOR_RANGE[1]}], where the stability map measures "
+        "every boundary set stable for cfl 0.1-1.0 (1.2 grows about 1.5e-5 per step in 1D "
+        "at cfl 0.1; docs/stability.md)",
     )
-    filter_strength: float = Field(
+    filter_strength: Real = Field(
         default=0.1, ge=0.0, le=1.0,
         description="strength of the fourth-order filter per unit Courant number: each "
         "step applies eps = filter_strength * c dt / spacing, so that its dissipation per "
@@ -90,7 +125,7 @@ class Numerics(_Strict):
         description="close step-2 boundary gradients with the prescribed values; "
         "turn off only to study the unclosed scheme, which is unstable in 2D",
     )
-    source_substep_limit: float = Field(
+    source_substep_limit: Real = Field(
         default=1.0, gt=0, le=1.5,
         description="largest lambda*h of one explicit source substep, lambda the local "
         "relaxation rate; particles with lambda*dt above it are sub-cycled [-]",
@@ -108,7 +143,7 @@ class Numerics(_Strict):
         "integration from the model's kernel (tsph_core/fused.py); 'reference': the NumPy "
         "implementation, kept as the oracle the compiled one is tested against",
     )
-    threads: int | None = Field(
+    threads: Count | None = Field(
         default=None, ge=1,
         description="Numba threads for the compiled backend; default all cores. A fixed "
         "count gives bit-identical results from run to run [-]",
@@ -123,9 +158,9 @@ class Numerics(_Strict):
 
 
 class InitialStress(_Strict):
-    xx: float = Field(default=0.0, description="initial sigma_xx [Pa], tension positive")
-    yy: float = Field(default=0.0, description="initial sigma_yy [Pa] (2D only)")
-    xy: float = Field(default=0.0, description="initial sigma_xy [Pa] (2D only)")
+    xx: Real = Field(default=0.0, description="initial sigma_xx [Pa], tension positive")
+    yy: Real = Field(default=0.0, description="initial sigma_yy [Pa] (2D only)")
+    xy: Real = Field(default=0.0, description="initial sigma_xy [Pa] (2D only)")
 
 
 class Initial(_Strict):
@@ -137,7 +172,7 @@ class Initial(_Strict):
 
 class Probe(_Strict):
     name: str = Field(min_length=1, description="probe name, used as its coordinate label")
-    at: list[float] = Field(min_length=1, max_length=2,
+    at: list[Real] = Field(min_length=1, max_length=2,
                             description="reference position [m]: [x] in 1D, [x, y] in 2D")
 
 
@@ -156,13 +191,13 @@ class Output(_Strict):
         description="particle fields to record: velocity, stress, displacement, and any "
         "state variable of the model by name",
     )
-    field_interval: float | None = Field(
+    field_interval: Real | None = Field(
         default=None, gt=0,
         description="simulated time between field snapshots [s]; default: end / 10. "
         "The initial and final states are always written",
     )
     probes: list[Probe] = Field(default_factory=list, description="point probes")
-    probe_interval: float | None = Field(
+    probe_interval: Real | None = Field(
         default=None, gt=0, description="simulated time between probe samples [s]; default: every step"
     )
     history: bool = Field(
@@ -170,7 +205,7 @@ class Output(_Strict):
         description="record global series: energies, external work, dt, viscoplastic "
         "dissipation and the largest value of each state variable",
     )
-    history_interval: float | None = Field(
+    history_interval: Real | None = Field(
         default=None, gt=0, description="simulated time between history samples [s]; default: every step"
     )
 
@@ -207,7 +242,7 @@ class Case(_Strict):
     _parameters: Any = PrivateAttr(default=None)
 
     @model_validator(mode="after")
-    def _resolve(self):
+    def _resolve(self, info: ValidationInfo):
         try:
             cls = registry.load(self.material.model)
         except registry.ModelError as exc:
@@ -221,7 +256,9 @@ class Case(_Strict):
             )
             raise ValueError(f"model {cls.name!r}: {problems}") from None
         try:  # the contract's probe, with this case's parameters
-            contract.probe(cls, self._parameters)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                contract.probe(cls, self._parameters)
         except contract.ModelContractError as exc:
             raise ValueError(f"material.model: {exc}") from None
         self._model = cls
@@ -246,7 +283,14 @@ class Case(_Strict):
                     f"output.probes: probe {p.name!r} at {p.at} lies outside the body "
                     f"[0, {extent[0]}]" + ("" if bar else f" x [0, {extent[1]}]") + " m"
                 )
-        for b in self.boundary:
+        self._check_boundary(sides)
+        self._check_time((info.context or {}).get("force", False))
+        return self
+
+    def _check_boundary(self, sides) -> None:
+        """Known sides and components, and each side's component prescribed once."""
+        held: dict[tuple[str, str], tuple[int, str]] = {}
+        for i, b in enumerate(self.boundary):
             if b.side not in sides:
                 raise ValueError(f"boundary side {b.side!r} is unknown; sides are {list(sides)}")
             if self.geometry.kind == "bar" and ("y" in b.velocity or "y" in b.traction):
@@ -257,7 +301,77 @@ class Case(_Strict):
                     f"boundary {b.side!r}: component {sorted(both)[0]!r} has both a "
                     "velocity and a traction"
                 )
-        return self
+            for kind in ("velocity", "traction"):
+                for comp in getattr(b, kind):
+                    if (b.side, comp) in held:
+                        j, other = held[b.side, comp]
+                        raise ValueError(
+                            f"boundary.{i}: the {kind} {comp!r} of side {b.side!r} conflicts "
+                            f"with the {other} {comp!r} that boundary.{j} prescribes there; "
+                            "give each component of a side once"
+                        )
+                    held[b.side, comp] = (i, kind)
+
+    def spacing(self) -> float:
+        """Lattice spacing [m]."""
+        g = self.geometry
+        return g.length / (g.n - 1) if g.kind == "bar" else g.width / (g.nx - 1)
+
+    def wave_speed(self) -> float:
+        """Fastest elastic wave speed of the material in this geometry [m/s]."""
+        p = self._parameters
+        return wave_speed(p.E, p.nu, p.density, 1 if self.geometry.kind == "bar" else 2)
+
+    def steps(self) -> tuple[int, float]:
+        """``(n_steps, dt)``: the uniform step, at most the requested one
+        (``time.dt``, or ``time.cfl * spacing / wave speed``), that reaches
+        ``time.end`` exactly in ``n_steps`` steps."""
+        t = self.time
+        dt = t.dt if t.dt is not None else t.cfl * self.spacing() / self.wave_speed()
+        n = max(1, math.ceil(t.end / dt - 1e-9))
+        return n, t.end / n
+
+    def _check_time(self, force: bool) -> None:
+        """The Courant number and h_factor within the stable map, the step
+        count within ``time.max_steps``."""
+        t, c, d = self.time, self.wave_speed(), self.spacing()
+        if not math.isfinite(c):
+            raise ValueError("material: the wave speed sqrt(E / (rho (1 - nu^2))) is not a "
+                             "finite number")
+        dt = t.dt if t.dt is not None else t.cfl * d / c
+        n = t.end / dt
+        if not n <= t.max_steps:
+            raise ValueError(
+                f"time: end / dt = {t.end:.4g} s / {dt:.4g} s = {n:.3g} steps, above "
+                f"time.max_steps = {t.max_steps:,}; check the end time and the units "
+                f"(dt follows from the wave speed {c:.4g} m/s and the spacing {d:.4g} m), "
+                "or raise time.max_steps"
+            )
+        problems = []
+        lo, hi = CFL_RANGE
+        if t.dt is not None and c * t.dt / d > hi * (1 + 1e-12):
+            problems.append(
+                f"time.dt = {t.dt:.4g} s is above the stable limit {hi * d / c:.4g} s: "
+                f"its Courant number c dt / spacing is {c * t.dt / d:.3g} > {hi} "
+                f"(c = {c:.4g} m/s, spacing {d:.4g} m)")
+        if t.dt is not None and c * t.dt / d < lo * (1 - 1e-12):
+            problems.append(
+                f"time.dt = {t.dt:.4g} s is below the measured range: its Courant number "
+                f"c dt / spacing is {c * t.dt / d:.3g} < {lo} (c = {c:.4g} m/s, spacing "
+                f"{d:.4g} m)")
+        if t.dt is None and t.cfl > hi:
+            problems.append(f"time.cfl = {t.cfl:g} is above the stable limit {hi}")
+        if t.dt is None and t.cfl < lo:
+            problems.append(f"time.cfl = {t.cfl:g} is below the measured range [{lo}, {hi}]")
+        lo, hi = H_FACTOR_RANGE
+        if not lo <= self.numerics.h_factor <= hi:
+            problems.append(f"numerics.h_factor = {self.numerics.h_factor:g} is outside the "
+                            f"measured stable range [{lo}, {hi}]")
+        for message in problems:
+            if not force:
+                raise ValueError(message + " (docs/stability.md); --force runs it anyway")
+            warnings.warn(message + ": forced, outside the measured stable region "
+                          "(docs/stability.md)", StabilityWarning, stacklevel=2)
 
     @property
     def model(self):
@@ -270,15 +384,17 @@ class Case(_Strict):
         return self._parameters
 
 
-def load_case(path: str | Path) -> Case:
+def load_case(path: str | Path, force: bool = False) -> Case:
     """Read and validate a TOML (or ``.json``) case file.
 
-    ``output.file`` defaults to the file's stem with ``.nc``.
+    ``output.file`` defaults to the file's stem with ``.nc``.  ``force``
+    accepts a Courant number or ``h_factor`` outside the measured stable
+    region, with a :class:`StabilityWarning`.
     """
     path = Path(path)
     text = path.read_text()
     data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    case = Case.model_validate(data)
+    case = Case.model_validate(data, context={"force": force})
     if case.output.file is None:
         case.output.file = path.with_suffix(".nc").name
     return case

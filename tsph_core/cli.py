@@ -8,16 +8,22 @@
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
 
-Exit status: 0 success, 2 invalid input (a model that breaks the model
-contract included), 3 numerical failure.  ``tsph --debug ...`` also prints
-the traceback behind an error.
+Exit status: 0 success; 2 invalid input (a model that breaks the model
+contract included) or an output that cannot be written; 3 numerical
+failure; 130 and 143 a run stopped by SIGINT and SIGTERM.  A run that does
+not complete leaves its records in NAME.partial.nc and never replaces an
+earlier NAME.nc.  ``tsph --debug ...`` also prints the traceback behind an
+error.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
+import threading
 import time as _time
+from contextlib import contextmanager
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -43,22 +49,44 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
+#: a location step that names a branch of a union (``float``,
+#: ``tagged-union[...]``, ``function-after[...]``), not a key of the case file
+_BRANCH = re.compile(r"^(float|int|str|bool|none|list|dict)$|^[\w-]+\[|^function-")
+#: errors that say only "this branch of the union does not take this type"
+_TYPE_MISMATCH = {"float_type", "int_type", "string_type", "bool_type", "dict_type",
+                  "model_type", "model_attributes_type", "list_type", "tuple_type"}
+
+
 def _validation_message(exc: ValidationError) -> str:
-    parts = []
+    """One line per problem, ``location: message``.  Of the errors of a union's
+    branches at one location, only those of the branch the input's type
+    selects are kept: a NaN given for a load is "not a finite number", not
+    also "not a valid dictionary"."""
+    groups: dict[str, list[dict]] = {}
     for e in exc.errors():
-        loc = ".".join(str(x) for x in e["loc"] if not str(x).startswith("function-"))
-        msg = e["msg"].removeprefix("Value error, ")
-        parts.append(f"{loc}: {msg}" if loc else msg)
-    return "; ".join(parts)
+        loc = ".".join(str(x) for x in e["loc"] if not _BRANCH.match(str(x)))
+        groups.setdefault(loc, []).append(e)
+    parts = []
+    for loc, errors in groups.items():
+        specific = [e for e in errors if e["type"] not in _TYPE_MISMATCH]
+        if not specific and any(other.startswith(f"{loc}.") for other in groups):
+            continue  # another branch went deeper: its error is the one that applies
+        specific = specific or errors[:1]
+        for e in specific:
+            msg = e["msg"].removeprefix("Value error, ")
+            parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(dict.fromkeys(parts))
 
 
-def load(path: str, output: str | None = None):
-    """Load a case file; raises :class:`InputError` with a one-paragraph message."""
+def load(path: str, output: str | None = None, force: bool = False):
+    """Load a case file; raises :class:`InputError` with a one-paragraph message.
+
+    ``force`` accepts a case outside the measured stable region, with a warning."""
     from .case import load_case
 
     p = Path(path)
     try:
-        case = load_case(p)
+        case = load_case(p, force=force)
     except FileNotFoundError:
         raise InputError(f"{p}: no such file") from None
     except IsADirectoryError:
@@ -69,6 +97,10 @@ def load(path: str, output: str | None = None):
         raise InputError(f"{p}: not a text file") from None
     except ValueError as exc:  # tomllib.TOMLDecodeError and json.JSONDecodeError
         raise InputError(f"{p}: cannot parse: {exc}") from None
+    except RecursionError:
+        raise InputError(f"{p}: cannot parse: arrays or tables nested too deeply") from None
+    except OSError as exc:  # a symbolic-link loop, a permission, an I/O error
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
     if output:
         case.output.file = output
     return case
@@ -86,30 +118,47 @@ def _simulation(case, path):
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from .simulation import NumericalFailure
+    from .recorder import OutputError, partial_path
+    from .simulation import Interrupted, NumericalFailure
 
-    case = load(args.case, args.output)
-    sim = _simulation(case, args.case)
+    case = load(args.case, args.output, args.force)
     out = case.output.file
+    if Path(out).resolve() == Path(args.case).resolve():
+        raise InputError(f"{args.case}: the output file {out} is the case file itself; "
+                         "name another with -o or output.file")
+    sim = _simulation(case, args.case)
     if not args.quiet:
         print(f"{args.case}: {sim.real.n} real + {sim.scene.virtual.n} virtual particles, "
               f"model {sim.model.name}, dt = {sim.dt:.4g} s, {sim.n_steps} steps -> {out}")
     bar = tqdm(total=sim.n_steps, unit="step", disable=args.quiet, dynamic_ncols=True,
                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, "
                           "{rate_fmt}{postfix}]")
+    stop = []
 
     def progress(s):
+        if stop:
+            raise Interrupted(stop[0])
         bar.update(1)
         if s.step_count % 20 == 0 or s.step_count == s.n_steps:
             bar.set_postfix_str(f"t = {s.time:.4g} s", refresh=False)
 
+    partial = partial_path(out)
     t0 = _time.perf_counter()
     try:
-        sim.run(out, callback=progress)
+        with _signals_stop(stop):
+            sim.run(out, callback=progress)
     except NumericalFailure as exc:
         bar.close()
         return _fail(EXIT_NUMERICAL, f"{args.case}: {exc}; results up to step "
-                                     f"{exc.step - 1} are in {out}")
+                                     f"{exc.step - 1} are in {partial}")
+    except OutputError as exc:
+        bar.close()
+        kept = f"; records up to t = {sim.time:.6g} s are in {partial}" if partial.exists() else ""
+        return _fail(EXIT_INPUT, f"{args.case}: {exc}{kept}")
+    except Interrupted as exc:
+        bar.close()
+        return _fail(128 + exc.signum, f"{args.case}: {exc} at step {sim.step_count}, "
+                                       f"t = {sim.time:.6g} s; results so far are in {partial}")
     bar.close()
     wall = _time.perf_counter() - t0
     if not args.quiet:
@@ -120,6 +169,29 @@ def cmd_run(args) -> int:
               f"particle-steps/s; (kinetic + strain + dissipated) / external work = {balance:.4f}")
     _warn_spurious(sim)
     return 0
+
+
+@contextmanager
+def _signals_stop(stop: list):
+    """While recording, SIGINT and SIGTERM append their number to ``stop``;
+    the run then ends after its step, closing its file as "interrupted".  A
+    second SIGINT interrupts at once."""
+    import signal
+
+    def handler(signum, frame):
+        if stop and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        stop.append(signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
 
 
 #: spurious-mode energy above this fraction of the strain energy is reported
@@ -142,7 +214,7 @@ def _warn_spurious(sim) -> None:
 def cmd_check(args) -> int:
     from .boundary import is_free
 
-    case = load(args.case)
+    case = load(args.case, force=args.force)
     sim = _simulation(case, args.case)
     g = case.geometry
     shape = f"bar, L = {g.length} m" if g.kind == "bar" else (
@@ -160,8 +232,12 @@ def cmd_check(args) -> int:
                  if tc.side == side and not is_free(tc)]
         print(f"  boundary   {side:<7} {idx.size:>4} particles: "
               + (", ".join(held) + " prescribed" if held else "traction-free"))
+    from .recorder import estimate_size
+
+    records = sim.records()
     print(f"  output     {case.output.file}: fields {case.output.fields}, "
-          f"{len(case.output.probes)} probes")
+          f"{len(case.output.probes)} probes; {records['fields']} snapshots, "
+          f"about {estimate_size(sim, records) / 1e6:.3g} MB")
     return 0
 
 
@@ -274,6 +350,14 @@ def cmd_plot(args) -> int:
     return 0
 
 
+FORCE_HELP = ("accept a Courant number (time.cfl, time.dt) or numerics.h_factor outside "
+              "the measured stable region, with a warning (docs/stability.md)")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"tsph: warning: {message}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="tsph", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -284,9 +368,11 @@ def main(argv=None) -> int:
     p.add_argument("case")
     p.add_argument("-o", "--output", help="result file (default: output.file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a case file and print a summary")
     p.add_argument("case")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("models", help="list installed models, parameters and state")
     p.add_argument("--markdown", action="store_true", help="print docs/models.md")
@@ -328,11 +414,16 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     global DEBUG
     DEBUG = args.debug
+    import warnings
+
+    warnings.showwarning = _show_warning  # one line, no source location
     from .registry import ModelError
+
+    from .recorder import OutputError
 
     try:
         return args.func(args)
-    except (InputError, ModelError) as exc:
+    except (InputError, ModelError, OutputError) as exc:
         return _fail(EXIT_INPUT, str(exc))
     except KeyboardInterrupt:
         return _fail(130, "interrupted")

@@ -69,7 +69,10 @@ def check_model(cls, parameters=None, origin: str | None = None) -> None:
     probe; by default the model's ``example``.  ``origin`` names where the
     class came from, for the message."""
     where = f" ({origin})" if origin else ""
-    label = f"model {getattr(cls, 'name', getattr(cls, '__name__', repr(cls)))!r}{where}"
+    if inspect.isclass(cls):
+        label = f"model {getattr(cls, 'name', cls.__name__)!r}{where}"
+    else:  # a module, a function, a number: named by where it was found
+        label = f"model {origin or repr(cls)}"
 
     def fail(problem):
         raise ModelContractError(f"{label}: {problem}")

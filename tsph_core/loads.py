@@ -11,16 +11,18 @@ from typing import Annotated, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .model import Real
+
 
 class _Load(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class ConstantLoad(_Load):
     """f(t) = value."""
 
     kind: Literal["constant"]
-    value: float = Field(description="value [SI unit of the quantity]")
+    value: Real = Field(description="value [SI unit of the quantity]")
 
     def __call__(self, t: float) -> float:
         return self.value
@@ -30,8 +32,8 @@ class RampLoad(_Load):
     """f(t) = value * min(t / t0, 1): linear from 0 to ``value`` at ``t0``, then held."""
 
     kind: Literal["ramp"]
-    value: float = Field(description="value reached at t0 and held [SI]")
-    t0: float = Field(gt=0, description="ramp time [s]")
+    value: Real = Field(description="value reached at t0 and held [SI]")
+    t0: Real = Field(gt=0, description="ramp time [s]")
 
     def __call__(self, t: float) -> float:
         return self.value * min(max(t, 0.0) / self.t0, 1.0)
@@ -41,8 +43,8 @@ class PulseLoad(_Load):
     """f(t) = value * sin^2(pi t / duration) for 0 <= t < duration, else 0."""
 
     kind: Literal["pulse"]
-    value: float = Field(description="peak value of value*sin^2(pi t/duration) [SI]")
-    duration: float = Field(gt=0, description="pulse duration [s]")
+    value: Real = Field(description="peak value of value*sin^2(pi t/duration) [SI]")
+    duration: Real = Field(gt=0, description="pulse duration [s]")
 
     def __call__(self, t: float) -> float:
         if 0.0 <= t < self.duration:
@@ -54,8 +56,8 @@ class TableLoad(_Load):
     """Piecewise-linear interpolation of (t, value) pairs, held constant outside."""
 
     kind: Literal["table"]
-    t: tuple[float, ...] = Field(min_length=2, description="times, increasing [s]")
-    values: tuple[float, ...] = Field(min_length=2, description="values at those times [SI]")
+    t: tuple[Real, ...] = Field(min_length=2, description="times, increasing [s]")
+    values: tuple[Real, ...] = Field(min_length=2, description="values at those times [SI]")
 
     @model_validator(mode="after")
     def _check(self):
@@ -71,7 +73,7 @@ class TableLoad(_Load):
 
 #: a prescribed value in a case file: a number (constant) or one of the tables above
 Load = Union[
-    float,
+    Real,
     Annotated[
         Union[ConstantLoad, RampLoad, PulseLoad, TableLoad], Field(discriminator="kind")
     ],

@@ -63,7 +63,7 @@ Stress is tension-positive throughout.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import Annotated, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numba import types
@@ -102,13 +102,25 @@ class StateVariable:
         return float(self.initial)
 
 
+#: a real number of a case file or a model's parameters: finite, and never a
+#: boolean (``E = true`` is refused, not read as 1 Pa); an integer is accepted
+Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+
+
 class ElasticParameters(BaseModel):
-    """Isotropic linear elasticity; the base of every model's ``Parameters``."""
+    """Isotropic linear elasticity; the base of every model's ``Parameters``.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    Its configuration is inherited by every model's parameters: unknown keys
+    are refused, numbers must be finite (no ``inf`` or ``nan``), and types are
+    strict (no boolean or string for a number; a list given for a tuple field
+    is refused too, so declare list fields as ``list``)."""
 
-    density: float = Field(gt=0, description="mass density [kg/m^3]")
-    E: float = Field(gt=0, description="Young's modulus [Pa]")
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    density: float = Field(gt=0, le=1e5, description="mass density [kg/m^3]; at most "
+                           "1e5, above every solid's (osmium: 22,590)")
+    E: float = Field(gt=0, le=1e13, description="Young's modulus [Pa]; at most 1e13, "
+                     "above every solid's (diamond: 1.2e12)")
     nu: float = Field(gt=-1.0, lt=0.5, description="Poisson's ratio [-]")
 
 

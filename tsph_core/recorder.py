@@ -16,15 +16,31 @@ xarray creates the file and its metadata; appending along ``time`` uses the
 netCDF4 library directly, opening and closing the file for each block so
 that the file on disk is complete and readable between blocks.  A run that
 is killed leaves every block written before the kill.
+
+A run writes to :func:`partial_path` (``NAME.partial.nc`` beside ``NAME.nc``)
+and renames it to ``NAME.nc`` only when it completes, so a run that fails, is
+interrupted or hits a full disk never replaces a good earlier result; its
+own records stay in the partial file, with ``status`` "failed" or
+"interrupted".  :func:`claim` holds a lock (``.NAME.nc.lock``) for the
+duration, so a second run on the same output is refused.
 """
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import time as _time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from functools import wraps
+from pathlib import Path
 from typing import Callable
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: the lock falls back to an exclusive create
+    fcntl = None
 
 # A reader (xarray, ncdump) opening the result while the run appends to it
 # must not make the writer fail: HDF5's advisory file locks would.  Must be
@@ -97,6 +113,130 @@ def history_variables(sim) -> list[Variable]:
     return out
 
 
+class OutputError(RuntimeError):
+    """The result file cannot be written (a path, a permission, a full disk):
+    exit status 2 from the command line."""
+
+
+class OutputBusy(OutputError):
+    """Another run holds the lock on this output."""
+
+
+def partial_path(path) -> Path:
+    """Where a run on ``path`` writes until it completes: ``NAME.partial.nc``."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}.partial{p.suffix or '.nc'}")
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+@contextmanager
+def claim(path):
+    """Lock ``path`` for one run and yield the partial file to write.
+
+    Refuses (:class:`OutputError`) a target that is a directory or not a
+    regular file, a missing or unwritable directory, and (:class:`OutputBusy`)
+    a target another run holds.  The lock is an ``flock`` on
+    ``.NAME.lock`` beside it, released by the system if the run is killed."""
+    p = Path(path)
+    where = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise OutputError(f"output {p}: is a directory; name a file")
+    if p.exists() and not p.is_file():
+        raise OutputError(f"output {p}: exists and is not a regular file")
+    if not where.is_dir():
+        raise OutputError(f"output {p}: directory {where} does not exist")
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise OutputError(f"output {p}: directory {where} is not writable")
+    lock = p.with_name(f".{p.name}.lock")
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | (0 if fcntl else os.O_EXCL), 0o644)
+        except FileExistsError:
+            raise OutputBusy(f"output {p}: another run is writing it (lock {lock})") from None
+        except OSError as exc:
+            raise OutputError(f"output {p}: cannot create its lock {lock}: {_why(exc)}") from None
+        if fcntl is None:
+            break
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            other = os.read(fd, 64).decode(errors="replace").strip()
+            os.close(fd)
+            raise OutputBusy(f"output {p}: another run (pid {other or 'unknown'}) is writing "
+                             "it; wait for it, or choose another output") from None
+        try:  # the lock file may have been removed by the run that held it
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    os.write(fd, str(os.getpid()).encode())
+    try:
+        yield partial_path(p)
+    finally:
+        try:
+            os.unlink(lock)
+        except OSError:
+            pass
+        os.close(fd)
+
+
+def estimate_size(sim, record: dict[str, int]) -> int:
+    """Bytes of the result file for ``record`` = {group: number of records}."""
+    n_fields = len(field_variables(sim, sim.case.output.fields))
+    n_history = len(history_variables(sim)) + 1
+    n_probes = len(sim.case.output.probes)
+    return 8 * (record.get("fields", 0) * (sim.real.n * n_fields + 1)
+                + record.get("history", 0) * n_history
+                + record.get("probes", 0) * (n_probes * n_fields + 1))
+
+
+def check_space(path, size: int) -> None:
+    """Refuse a result larger than the free space where it would be written."""
+    where = Path(path).parent if str(Path(path).parent) else Path(".")
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        return
+    if size > free:
+        raise OutputError(f"output {path}: the result would take about {size / 1e9:.3g} GB "
+                          f"and {where} has {free / 1e9:.3g} GB free; record less "
+                          "(output.fields, output.*_interval)")
+
+
+def _full(path) -> bool:
+    """Less than 1 MiB free where ``path`` is: HDF5 reports a full disk only
+    as "NetCDF: HDF error"."""
+    try:
+        return shutil.disk_usage(Path(path).parent).free < 2**20
+    except OSError:
+        return False
+
+
+def _writes(method):
+    """Report a write that fails (a full disk, an I/O error, HDF5's errors) as
+    an :class:`OutputError` naming the file."""
+
+    @wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except OutputError:
+            raise
+        except (OSError, RuntimeError) as exc:
+            why = _why(exc) if isinstance(exc, OSError) else str(exc)
+            if _full(self.path) or getattr(exc, "errno", None) == errno.ENOSPC:
+                why = f"no space left on the device ({why})"
+            self.broken = True
+            raise OutputError(f"cannot write {self.path}: {why}") from exc
+
+    return wrapper
+
+
 def _attrs(v: Variable) -> dict:
     return {"units": v.units, "long_name": v.long_name}
 
@@ -104,8 +244,12 @@ def _attrs(v: Variable) -> dict:
 class Recorder:
     """Writes one run's results to ``path`` (see the module docstring)."""
 
+    @_writes
     def __init__(self, path, sim, probe_operator=None, probe_names=()):
         self.path = str(path)
+        #: a write failed: the file may hold a half-written block, and
+        #: nothing more is written to it
+        self.broken = False
         self.sim = sim
         out = sim.case.output
         self.fields = field_variables(sim, out.fields)
@@ -177,6 +321,7 @@ class Recorder:
             nc.close()
 
     # -- sampling -----------------------------------------------------------
+    @_writes
     def snapshot(self) -> None:
         """Append the current particle fields (and everything buffered) now."""
         s = self.sim
@@ -201,6 +346,7 @@ class Recorder:
         s = self.sim
         self._rows["history"].append((s.time, {v.name: v.value(s) for v in self.history}))
 
+    @_writes
     def flush(self) -> None:
         if any(self._rows.values()):
             with self._append() as nc:
@@ -218,7 +364,10 @@ class Recorder:
             g["time"][k:k + m] = np.array([t for t, _ in rows])  # last, as in snapshot
             rows.clear()
 
+    @_writes
     def close(self, status: str = "completed") -> None:
+        if self.broken:
+            return
         self.flush()
         with self._append() as nc:
             nc.end_time = datetime.now(timezone.utc).isoformat(timespec="seconds")

@@ -158,7 +158,7 @@ def _resolve(name: str):
         if not hasattr(module, right):
             raise UnknownModelError(f"cannot import model {name!r}: module {left} has no "
                                     f"attribute {right!r}")
-        return getattr(module, right), f"module {left}"
+        return getattr(module, right), f"{name}, from module {left}"
     raise UnknownModelError(
         f"unknown model {name!r}; installed models: {', '.join(available()) or 'none'}"
     )

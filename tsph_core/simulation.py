@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -14,7 +16,7 @@ from .case import Case
 from .loads import build_load
 from .integrator import StepOptions, TaylorIntegrator
 from .model import STRESS_COMPONENTS, elastic_matrix, wave_speed
-from .recorder import Recorder, open_result
+from .recorder import OutputError, Recorder, check_space, claim, estimate_size, open_result
 
 
 class NumericalFailure(RuntimeError):
@@ -27,6 +29,16 @@ class NumericalFailure(RuntimeError):
             f"numerical blow-up at step {step}, t = {time:.6g} s: {variable} = {value:.4g} "
             f"at real particle {particle}"
         )
+
+
+class Interrupted(Exception):
+    """A run stopped by a signal (SIGINT, SIGTERM): its records so far are kept."""
+
+    def __init__(self, signum: int):
+        import signal
+
+        self.signum = signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
 
 
 @dataclass
@@ -58,10 +70,51 @@ class _Schedule:
         nxt = self.next.get(name, 0.0)
         if not (force or time >= nxt - self.tol):
             return False
-        while nxt <= time + self.tol:
-            nxt += interval
-        self.next[name] = nxt
+        # the next multiple of the interval after time + dt/2, computed, not
+        # stepped to: an interval far below dt must not loop
+        self.next[name] = (math.floor((time + self.tol) / interval) + 1) * interval
         return True
+
+
+#: peak memory of a run per real particle [bytes]: 3.7 KB measured at 1e6
+#: particles (benchmarks/throughput.py, docs/benchmarks.md), with a margin
+BYTES_PER_PARTICLE = 6_000
+
+
+def available_memory() -> int | None:
+    """Memory the system can give without swapping [bytes] (MemAvailable on
+    Linux; free physical pages elsewhere), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+
+
+def check_memory(case: Case) -> None:
+    """Refuse, before allocating anything, a scene whose particles would not
+    fit in the memory available (``ValueError``, exit status 2 from the CLI)."""
+    g = case.geometry
+    n = g.n if g.kind == "bar" else g.nx * g.ny
+    need = n * BYTES_PER_PARTICLE
+    have = available_memory()
+    if have is not None and need > have:
+        shape = f"n = {g.n}" if g.kind == "bar" else f"nx x ny = {g.nx} x {g.ny}"
+        raise ValueError(f"geometry: {shape} = {n:,} real particles would need about "
+                         f"{_size(need)} of memory; {_size(have)} is available")
 
 
 class Simulation:
@@ -70,6 +123,7 @@ class Simulation:
     def __init__(self, case: Case):
         self.case = case
         g, num = case.geometry, case.numerics
+        check_memory(case)
         if g.kind == "bar":
             self.scene = scene_mod.bar(g.length, g.n, num.h_factor)
         else:
@@ -88,11 +142,8 @@ class Simulation:
                     side[kind][comp] = build_load(load)
         self.boundary = compile_boundary(self.scene, specs)
         self.wave_speed = wave_speed(p.E, p.nu, p.density, dim)
-        t = case.time
-        dt = t.dt if t.dt is not None else t.cfl * self.scene.spacing / self.wave_speed
         #: number of steps to reach time.end exactly with a uniform dt <= the requested one
-        self.n_steps = max(1, math.ceil(t.end / dt - 1e-9))
-        self.dt = t.end / self.n_steps
+        self.n_steps, self.dt = case.steps()
         #: Courant number of the step actually taken, c dt / spacing
         self.courant = self.wave_speed * self.dt / self.scene.spacing
         if num.threads is not None:
@@ -198,18 +249,42 @@ class Simulation:
             if callback is not None:
                 callback(self)
 
+    def records(self) -> dict[str, int]:
+        """How many records a run writes to each group: the initial state,
+        then each sample the intervals make due (every step without one)."""
+        out, end, n = self.case.output, self.case.time.end, self.n_steps
+
+        def count(interval):
+            return 1 + (n if not interval else min(n, math.ceil(end / interval - 1e-9)))
+
+        return {"fields": count(out.field_interval or end / 10) + 1,
+                "history": count(out.history_interval) if out.history else 0,
+                "probes": count(out.probe_interval) if out.probes else 0}
+
     def run(self, path=None, callback=None):
         """Step to ``time.end``, recording to ``path`` (default ``output.file``).
 
-        Returns the results as an ``xarray.DataTree``.  On a numerical
-        blow-up the file keeps everything recorded up to the failing step,
-        and :class:`NumericalFailure` is raised."""
+        Returns the results as an ``xarray.DataTree``.  The run writes to
+        :func:`~tsph_core.recorder.partial_path` and renames it to ``path``
+        when it completes.  On a numerical blow-up (:class:`NumericalFailure`),
+        a write error (:class:`~tsph_core.recorder.OutputError`) or an
+        interruption (``KeyboardInterrupt``, :class:`Interrupted`) the partial
+        file keeps everything recorded so far, with ``status`` "failed" or
+        "interrupted", and ``path`` is left as it was."""
         out = self.case.output
-        path = path or out.file or "tsph.nc"
+        path = Path(path or out.file or "tsph.nc")
         probes = None
         if out.probes:
             probes = scene_mod.probe_operator(self.scene, [p.at for p in out.probes])
-        rec = Recorder(path, self, probes, [p.name for p in out.probes])
+        with claim(path) as partial:
+            check_space(partial, estimate_size(self, self.records()))
+            rec = Recorder(partial, self, probes, [p.name for p in out.probes])
+            self._record(rec, probes is not None, callback)
+            os.replace(partial, path)
+        return open_result(path)
+
+    def _record(self, rec, probes, callback) -> None:
+        out = self.case.output
         field_every = out.field_interval or self.case.time.end / 10
         probe_every = out.probe_interval or 0.0
         history_every = out.history_interval or 0.0
@@ -218,16 +293,16 @@ class Simulation:
         due = _Schedule(self.dt)
 
         def sample(force=False):
-            if probes is not None and due("probe", probe_every, self.time, force):
+            if probes and due("probe", probe_every, self.time, force):
                 rec.sample_probes()
             if rec.history and due("history", history_every, self.time, force):
                 rec.sample_history()
 
-        sample(force=True)
-        rec.snapshot()
-        due("field", field_every, 0.0, True)
         status = "failed"
         try:
+            sample(force=True)
+            rec.snapshot()
+            due("field", field_every, 0.0, True)
             while self.step_count < self.n_steps:
                 self.step(1)
                 last = self.step_count == self.n_steps
@@ -239,6 +314,12 @@ class Simulation:
                 if callback is not None:
                     callback(self)
             status = "completed"
+        except (KeyboardInterrupt, Interrupted):
+            status = "interrupted"
+            raise
         finally:
-            rec.close(status)
-        return open_result(path)
+            try:
+                rec.close(status)
+            except OutputError:
+                if status == "completed":
+                    raise
