@@ -17,7 +17,8 @@ Pa, H = -5e7 Pa), gamma and N replaced.  Also the 10 m/s velocity step
 (v_y a constant +10 m/s, end 0.02 s) on the 11 x 21 half sample, Cam-Clay
 at the soil_half parameters, with its compression twin (-10 m/s) for scale.
 
-Default numerics (compiled backend, split coupling), one Numba thread, no
+Default numerics (compiled backend, split coupling; ``--coupling taylor``
+for the source inside the steps), one Numba thread, no
 output file (``Simulation.advance``).  Every case runs in its own process
 (this script with ``--one``) under a wall-clock limit (``--timeout``, 120
 s), so that a hang or a very slow case is recorded as ``timeout``.  Per
@@ -31,7 +32,7 @@ case, its wall time over that of the matching compression case.
 Writes benchmarks/results/stiff_sweep.{json,txt}.  The machine is noisy:
 compare ratios within one run.
 
-    python benchmarks/stiff_sweep.py [--quick] [--end 0.1] [--timeout 120]
+    python benchmarks/stiff_sweep.py [--quick] [--end 0.1] [--timeout 120] [--coupling taylor]
 
 ``--quick``: gamma 20 and 1e4, N 1, the half sample only (and the step).
 To measure a fixed revision while tsph_core is being edited, put a copy of
@@ -86,6 +87,7 @@ def build_case(spec):
     data["material"] = material
     data["time"]["end"] = spec["end"]
     data["numerics"]["threads"] = 1
+    data["numerics"]["source_coupling"] = spec.get("coupling", "split")
     data["output"] = {}  # advance() records nothing; drop the model-specific fields
     return tsph.Case.model_validate(data)
 
@@ -232,8 +234,13 @@ def main():
     ap.add_argument("--end", type=float, default=0.02, help="end time of the ramp cases [s]")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit per case [s]")
     ap.add_argument("--one", help=argparse.SUPPRESS)  # internal: run one case (JSON spec)
-    ap.add_argument("--out", default=str(OUT / "stiff_sweep"), help="path stem of .json and .txt")
+    ap.add_argument("--coupling", choices=("split", "taylor"), default="split",
+                    help="[numerics] source_coupling (compiled backend)")
+    ap.add_argument("--out", help="path stem of .json and .txt (default: "
+                    "results/stiff_sweep, results/stiff_sweep_taylor for --coupling taylor)")
     a = ap.parse_args()
+    if a.out is None:
+        a.out = str(OUT / ("stiff_sweep" if a.coupling == "split" else "stiff_sweep_taylor"))
     if a.one:
         print("RESULT " + json.dumps(run_one(json.loads(a.one))), flush=True)
         return
@@ -251,10 +258,10 @@ def main():
     meta = {"date": datetime.datetime.now().isoformat(timespec="seconds"),
             "host": platform.node(), "python": sys.version.split()[0], "commit": commit,
             "tsph_core": str(core), "tsph_core_dirty": dirty, "quick": a.quick, "ramp_end": a.end,
-            "ramp_t0": T0, "timeout_s": a.timeout, "threads": 1}
-    specs = sweep(a.quick, a.end)
+            "ramp_t0": T0, "timeout_s": a.timeout, "threads": 1, "coupling": a.coupling}
+    specs = [{**spec, "coupling": a.coupling} for spec in sweep(a.quick, a.end)]
     rows = []
-    title = (f"stiff viscoplastic sweep: ramp to 1 m/s (t0 = {T0} s) to {a.end} s, step "
+    title = (f"stiff viscoplastic sweep, {a.coupling} coupling: ramp to 1 m/s (t0 = {T0} s) to {a.end} s, step "
              f"{STEP_V:g} m/s to {STEP_END} s; 1 thread; {a.timeout:g} s limit per case; "
              f"tsph_core from {meta['tsph_core']} @ {commit[:10]}")
     print(title)

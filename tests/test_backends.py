@@ -123,9 +123,10 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
         assert np.abs(y[:3] - exact[:3]).max() <= bound * change, (rtol, steps)
 
 
-def _run(path, backend, end=None, threads=None, **edit):
+def _run(path, backend, end=None, threads=None, coupling="split", **edit):
     case = tsph.load_case(path)
     case.numerics.backend = backend
+    case.numerics.source_coupling = coupling
     if threads:
         case.numerics.threads = threads
     if end:
@@ -182,11 +183,13 @@ def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaul
     assert comp.vp_dissipation == pytest.approx(tight.vp_dissipation, rel=2e-3)
 
 
-def test_results_do_not_depend_on_the_thread_count():
+@pytest.mark.parametrize("coupling", ["split", "taylor"])
+def test_results_do_not_depend_on_the_thread_count(coupling):
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one core: no second thread count to compare")  # pragma: no cover
     path = ROOT / "examples" / "soil_half.toml"
-    runs = [_run(path, "compiled", 0.025, threads=t, nx=11, ny=21) for t in (1, 2, 2)]
+    runs = [_run(path, "compiled", 0.025, threads=t, coupling=coupling, nx=11, ny=21)
+            for t in (1, 2, 2)]
     assert runs[0].real.state[:, 1].max() > 0  # it yields
     for other in runs[1:]:
         for name in ("velocity", "stress", "state"):

@@ -9,18 +9,30 @@ linear fields and the filter annihilates them, so the discrete solution is
 uniform to round-off and its error is the coupling's time error alone;
 it is compared with the independent tensor-form Radau reference.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import tsph_core as tsph
+import tsph_core.loads
 
 import reference_models as ref
 from test_models import CC, VM
 
+ROOT = Path(__file__).parents[1]
 L, N = 0.2, 9
 
 
+#: (source_coupling, backend): the split coupling (compiled), the taylor
+#: coupling on the reference backend (explicit sub-cycling) and compiled
+#: (ROS3P driven by the step's strain rate, tsph_core.fused.real_source)
+COUPLINGS = [("split", "compiled"), ("taylor", "reference"), ("taylor", "compiled")]
+
+
 def block(model, prm, rate, t_end, dt, coupling, stress0):
+    coupling, backend = coupling if isinstance(coupling, tuple) else (
+        coupling, "reference" if coupling == "taylor" else "compiled")
     a, b = rate
     case = tsph.Case(
         geometry={"kind": "rectangle", "width": L, "height": L, "nx": N, "ny": N},
@@ -33,8 +45,7 @@ def block(model, prm, rate, t_end, dt, coupling, stress0):
             {"side": "top", "velocity": {"y": b * L}, "traction": {"x": 0.0}},
         ],
         initial={"stress": dict(zip(("xx", "yy", "xy"), stress0))},
-        numerics={"source_coupling": coupling,
-                  "backend": "reference" if coupling == "taylor" else "compiled"},
+        numerics={"source_coupling": coupling, "backend": backend},
     )
     sim = tsph.Simulation(case)
     sim.real.velocity[:] = sim.real.x * np.array([a, b])
@@ -54,9 +65,12 @@ def error(model, flow, prm, rate, t_end, dt, coupling, stress0):
     return np.abs(s.mean(0) - s_ref[-1]).max() / scale, np.abs(s - s.mean(0)).max() / scale
 
 
-@pytest.mark.parametrize("coupling", ["split", "taylor"])
+@pytest.mark.parametrize("coupling", COUPLINGS)
 def test_mild_source_second_order_in_dt(coupling):
-    """Von Mises with softening, lambda dt ~ 0.1: both couplings converge at order 2."""
+    """Von Mises with softening, lambda dt ~ 0.1: every coupling converges at
+    order 2 or better (the compiled taylor coupling integrates each particle's
+    own path at the step's strain rate, exact here up to its tolerance: 5e-9
+    and 5e-10)."""
     prm = {**VM, "gamma": 1.0}
     errs = []
     for dt in (6e-5, 3e-5):
@@ -71,10 +85,10 @@ def test_mild_source_second_order_in_dt(coupling):
     # at source_substep_limit 0.01); the reference at its default limit of 1
     # gets 1.7e-6 because its one-substep midpoint error cancels part of the
     # splitting error (docs/numerics.md, "Source integration, compiled")
-    assert errs[0] < (3e-6 if coupling == "taylor" else 4e-5)
+    assert errs[0] < (3e-6 if coupling[0] == "taylor" else 4e-5)
 
 
-@pytest.mark.parametrize("coupling", ["split", "taylor"])
+@pytest.mark.parametrize("coupling", COUPLINGS)
 def test_seed_cam_clay_at_the_wave_step(coupling):
     """The seed's Cam-Clay parameters at the wave step of the soil sample
     (dt = 6e-5 s, cfl ~ 0.5 at 0.025 m; lambda dt ~ 3): stable and accurate
@@ -84,8 +98,11 @@ def test_seed_cam_clay_at_the_wave_step(coupling):
     assert spread < 1e-12
     # split: 1.2e-4 is the coupling's own error with an accurate relaxation
     # (reference backend at source_substep_limit 0.02: 1.22e-4; compiled:
-    # 1.31e-4); the reference default's 3.8e-5 is an error cancellation
-    assert e < (1e-4 if coupling == "taylor" else 2e-4)
+    # 1.31e-4); the reference default's 3.8e-5 is an error cancellation;
+    # taylor: 2.4e-7 on the reference backend, 1.5e-8 compiled
+    assert e < {"split": 2e-4, "taylor": 1e-4}[coupling[0]]
+    if coupling == ("taylor", "compiled"):
+        assert e < 1e-6
 
 
 def test_relaxation_holds_zero_prescribed_stress():
@@ -127,3 +144,29 @@ def test_relaxation_holds_zero_prescribed_stress():
     lost = 0.5 * (s0[0, 1] ** 2 - s1[0, 1] ** 2) / E
     work = source.source_work(D, s0, s1, np.zeros_like(s0), tau)[0]
     assert lost > 0 and work == pytest.approx(lost, rel=1e-10)
+
+
+def _pulled(coupling, n=(11, 21), end=0.01):
+    """The half soil sample pulled at the top (ramp to +1 m/s in 0.05 s): the
+    Cam-Clay tension cut-off (docs/stability.md)."""
+    case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
+    case.geometry.nx, case.geometry.ny = n
+    case.time.end = end
+    case.boundary[2].velocity["y"] = tsph.loads.RampLoad(kind="ramp", value=1.0, t0=0.05)
+    case.numerics.source_coupling = coupling
+    sim = tsph.Simulation(case)
+    sim.advance()
+    e = sim.energy()
+    assert sim.real.state[:, 1].max() > 1e-3  # it yields
+    return (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"]
+
+
+def test_taylor_coupling_balances_the_pulled_sample_better_than_split():
+    """Pulled, the split coupling's elastic update moves the body with the
+    unrelaxed stress of the cut-off: at 11 x 21 to 0.01 s it creates 9.2 % of
+    the work (measured: 1.0924), the compiled taylor coupling 4.4 % (1.0441).
+    Both fall with refinement (21 x 41: 1.042 and 1.035; 41 x 81: 0.994 and
+    1.008), so it is a discretisation error, which the in-step source halves."""
+    split, taylor = _pulled("split"), _pulled("taylor")
+    assert abs(taylor - 1) < 0.05
+    assert abs(taylor - 1) < 0.6 * abs(split - 1), (split, taylor)

@@ -134,8 +134,10 @@ class Numerics(_Strict):
         default="split",
         description="how the viscoplastic source enters the step: 'split' (Strang "
         "splitting: pointwise relaxation of the real particles for dt/2 before and after "
-        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13; "
-        "backend 'reference' only)",
+        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13: "
+        "on the compiled backend, each virtual and real particle integrated by ROS3P at its "
+        "step's strain rate, for models with a kernel; more accurate in the Cam-Clay tension "
+        "cut-off, where it costs 8-10 times split; docs/stability.md)",
     )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
@@ -149,12 +151,6 @@ class Numerics(_Strict):
         "count gives bit-identical results from run to run [-]",
     )
 
-    @model_validator(mode="after")
-    def _coupling_on_backend(self):
-        if self.source_coupling == "taylor" and self.backend == "compiled":
-            raise ValueError("source_coupling = 'taylor' runs on backend = 'reference' only; "
-                             "set backend = \"reference\"")
-        return self
 
 
 class InitialStress(_Strict):

@@ -11,6 +11,10 @@ It runs the same scheme as the reference NumPy path of
   particle in compiled code from the model's kernel
   (:func:`tsph_core.pointwise.relax`), or, for a model without a kernel, by
   the NumPy path (:func:`tsph_core.source.relax`);
+* or the taylor coupling (seed eqs. 12-13): the same phases with the source
+  inside them, each virtual particle's step-1 stress and each real
+  particle's step-2 stress integrated at its own strain rate
+  (:func:`virtual_source`, :func:`real_source`);
 * everything fixed for the run (CSR operators, closure rows, constraint
   tables, held-stress stiffnesses per particle) flattened once here.
 
@@ -24,23 +28,40 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import prange
+from numba import prange, types
 
 from . import hourglass, pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
+from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, OK, TOO_MANY_STEPS, _scratch,
+                        _to_tensor, relax_one)
 from .scene import Scene
+
+_i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
+_VIRTUAL_SIG = types.int64(KERNEL_TYPE, _v, _m, _i, _i, _v, _m, _m, _m, types.float64,
+                           types.float64, _m, _i)
+_REAL_SIG = types.int64(KERNEL_TYPE, _v, _m, types.float64[:, :, ::1], _i, _m, _v, _m, _m, _m,
+                        types.float64, types.float64, _m, _v, _i)
 
 #: virtual particles per parallel chunk of step 1 (scratch allocated per chunk)
 CHUNK = 256
+#: the stiffness cap ``lambda h`` of the driven source integration of the
+#: taylor coupling, as for the material point (tsph_core.point.STIFF_LIMIT):
+#: driven into the Cam-Clay tension cut-off, ROS3P's error estimate alone
+#: accepts steps whose transient it misjudges, or rejects without end
+DRIVEN_STIFF_LIMIT = 0.0
+#: ROS3P steps of one driven interval before :func:`driven` falls back to substeps
+DRIVEN_MAX_STEPS = 200
+#: Strang substeps of that fallback
+DRIVEN_SPLIT = 8
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                  cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
                  im_part, im_col, im_slot, im_sign, f_end,
                  D, inv_rho, dt, eps, velocity, stress, displacement, strain, strain_rate,
-                 u, uh, g2, a, b, d):
+                 u, uh, g2, a, b, d, sv, rate_v):
     """One elastic two-step update with closure, filter and imposition, in place.
 
     Step 1 (seed eqs. 10, 12) at each virtual particle from the real data::
@@ -58,7 +79,23 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     ``P = N_vr N_rv``, and the constraints ``u[im_part, im_col] =
     im_sign * f_end[im_slot]`` in order (later ones win).  Finally
     ``displacement += dt/2 (v_old + v)`` and ``strain += dt eps``.
+    The phases are the functions below, which the taylor coupling
+    (:meth:`CompiledIntegrator._taylor`) interleaves with the source.
     """
+    half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v)
+    gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
+              uh, g2)
+    advance(D, inv_rho, dt, g2, u, strain_rate)
+    finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
+           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d)
+
+
+@numba.njit(parallel=True, cache=True)
+def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v):
+    """Step 1, real (t^n) -> virtual (t^{n+1/2}): ``uh`` as in :func:`elastic_step`,
+    with ``u = (velocity, stress)`` copied in, and the interpolated stress
+    ``sv = N_rv s`` and the strain rate ``rate_v = eps(G_rv v)`` kept for
+    the source of the taylor coupling."""
     nr, dim = velocity.shape
     ns = stress.shape[1]
     nc = dim + ns
@@ -68,12 +105,11 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
             u[i, c] = velocity[i, c]
         for c in range(ns):
             u[i, dim + c] = stress[i, c]
-    # step 1: real (t^n) -> virtual (t^{n+1/2}), in chunks so that the
-    # scratch is allocated once per chunk, not once per particle
+    # in chunks, so that the scratch is allocated once per chunk, not once
+    # per particle
     for ch in prange((nv + CHUNK - 1) // CHUNK):
         val = np.empty(nc)
         gr = np.empty((nc, dim))
-        rate = np.empty(ns)
         for j in range(ch * CHUNK, min(nv, (ch + 1) * CHUNK)):
             val[:] = 0.0
             gr[:, :] = 0.0
@@ -87,19 +123,27 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                         gr[c, e] += f * rv_g[k, e]
             if dim == 1:
                 uh[j, 0] = val[0] + 0.5 * dt * inv_rho * gr[1, 0]
-                rate[0] = gr[0, 0]
+                rate_v[j, 0] = gr[0, 0]
             else:
                 uh[j, 0] = val[0] + 0.5 * dt * inv_rho * (gr[2, 0] + gr[4, 1])
                 uh[j, 1] = val[1] + 0.5 * dt * inv_rho * (gr[4, 0] + gr[3, 1])
-                rate[0] = gr[0, 0]
-                rate[1] = gr[1, 1]
-                rate[2] = gr[0, 1] + gr[1, 0]
+                rate_v[j, 0] = gr[0, 0]
+                rate_v[j, 1] = gr[1, 1]
+                rate_v[j, 2] = gr[0, 1] + gr[1, 0]
             for c in range(ns):
                 acc = 0.0
                 for e in range(ns):
-                    acc += D[c, e] * rate[e]
+                    acc += D[c, e] * rate_v[j, e]
+                sv[j, c] = val[dim + c]
                 uh[j, dim + c] = val[dim + c] + 0.5 * dt * acc
-    # step 2: gradients at the real particles from the virtual data
+
+
+@numba.njit(parallel=True, cache=True)
+def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
+              uh, g2):
+    """Step-2 gradients at the real particles from the virtual data, with the
+    boundary closure (each (row, component) entry is written once)."""
+    nr, nc, dim = g2.shape
     for i in prange(nr):
         for c in range(nc):
             for e in range(dim):
@@ -110,7 +154,6 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                 f = uh[src, c]
                 for e in range(dim):
                     g2[i, c, e] += f * vr_g[k, e]
-    # boundary closure: each (row, component) entry is written once
     for q in prange(cl_row.size):
         i, c = cl_row[q], cl_comp[q]
         for e in range(dim):
@@ -120,6 +163,13 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
             f = uh[src, c] if src >= 0 else f_half[cl_slot[-1 - src]]
             for e in range(dim):
                 g2[i, c, e] += f * cl_grad[k, e]
+
+
+@numba.njit(parallel=True, cache=True)
+def advance(D, inv_rho, dt, g2, u, strain_rate):
+    """Step 2's update of ``u`` (velocity and elastic stress) from the gradients."""
+    nr, nc, dim = g2.shape
+    ns = nc - dim
     for i in prange(nr):
         if dim == 1:
             strain_rate[i, 0] = g2[i, 0, 0]
@@ -135,6 +185,16 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
             for e in range(ns):
                 acc += D[c, e] * strain_rate[i, e]
             u[i, dim + c] += dt * acc
+
+
+@numba.njit(parallel=True, cache=True)
+def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
+           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d):
+    """The filter and the constraints on ``u``, then ``u`` back into the
+    fields, with the displacement and strain integrals."""
+    nr, dim = velocity.shape
+    ns = stress.shape[1]
+    nc = dim + ns
     if eps != 0.0:
         _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
         for i in prange(nr):
@@ -153,6 +213,159 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
         for c in range(ns):
             stress[i, c] = u[i, dim + c]
             strain[i, c] += dt * strain_rate[i, c]
+
+
+@numba.njit(cache=True)
+def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
+    """``sigma' = drive - D' eps_dot_vp``, ``q' = q_dot`` over tau for one
+    particle, in place on y: ROS3P under error control with the stiffness cap
+    :data:`DRIVEN_STIFF_LIMIT`, at most :data:`DRIVEN_MAX_STEPS` steps.  Where
+    that is not enough (driven into the Cam-Clay tension cut-off as ``pc``
+    softens towards zero, the relaxation rate grows without bound and ROS3P,
+    A- but not L-stable, rejects its steps), the interval is redone as
+    :data:`DRIVEN_SPLIT` Strang substeps, relaxation at frozen strain over
+    h/2, the elastic drive over h, relaxation over h/2: the split coupling
+    at the scale of the particle, stable for any stiffness.  Returns the
+    status code."""
+    k = ns + nq
+    for a in range(k):
+        y0[a] = y[a]
+    code, _ = relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
+                        DRIVEN_STIFF_LIMIT, DRIVEN_MAX_STEPS)
+    if code != TOO_MANY_STEPS:
+        return code
+    for a in range(k):
+        y[a] = y0[a]
+    h = tau / DRIVEN_SPLIT
+    for _ in range(DRIVEN_SPLIT):
+        code, _ = relax_one(kernel, prm, stiff, zero, y, ns, nq, 0.5 * h, rtol, floor, w)
+        if code != OK:
+            return code
+        for a in range(ns):
+            y[a] += h * drive[a]
+        code, _ = relax_one(kernel, prm, stiff, zero, y, ns, nq, 0.5 * h, rtol, floor, w)
+        if code != OK:
+            return code
+    return OK
+
+
+@numba.njit(cache=True)
+def _load(kernel, prm, D, start, end, q, rate, y, drive, w):
+    """Load ``y = (start, q)`` and ``drive = D rate`` for :func:`driven`; False,
+    with nothing loaded, when the particle is below yield at both ``start``
+    and ``end`` of its elastic path (the elastic update stands)."""
+    sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
+    ns, nq = start.size, q.size
+    for a in range(nq):
+        qv[a] = q[a]
+    _to_tensor(end, sig4)
+    if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
+        _to_tensor(start, sig4)
+        if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
+            return False
+    for a in range(ns):
+        acc = 0.0
+        for b in range(ns):
+            acc += D[a, b] * rate[b]
+        drive[a] = acc
+        y[a] = start[a]
+    for a in range(nq):
+        y[ns + a] = q[a]
+    return True
+
+
+@numba.njit(_VIRTUAL_SIG, parallel=True, cache=True)
+def virtual_source(kernel, prm, D, rv_ptr, rv_idx, rv_w, state, sv, rate_v, tau, rtol, uh,
+                   status):
+    """The source in step 1 (seed eq. 12), at each virtual particle: from the
+    interpolated stress ``sv`` and state ``N_rv q``, integrate
+
+        sigma' = D eps_dot - D eps_dot_vp(sigma, q),   q' = q_dot(sigma, q)
+
+    over ``tau = dt/2`` at the step-1 strain rate ``rate_v`` (ROS3P under
+    error control, :func:`tsph_core.pointwise.relax_one`), and write the
+    stress into ``uh``.  A particle below yield at both ends of its elastic
+    path keeps the elastic value already in ``uh``.  Returns the number
+    integrated; ``status[j]`` is an error code of :mod:`tsph_core.pointwise`."""
+    nv, ns = sv.shape
+    nq = state.shape[1]
+    dim = uh.shape[1] - ns
+    floor = 1e-9 * np.abs(D).max()
+    nchunk = (nv + SOURCE_CHUNK - 1) // SOURCE_CHUNK
+    counts = np.zeros(nchunk, dtype=np.int64)
+    for c in prange(nchunk):
+        w = _scratch(ns, nq)
+        y, y0, qj, drive, zero = (np.empty(ns + nq), np.empty(ns + nq), np.empty(nq),
+                                  np.empty(ns), np.zeros(ns))
+        for j in range(c * SOURCE_CHUNK, min(nv, (c + 1) * SOURCE_CHUNK)):
+            status[j] = OK
+            for a in range(nq):
+                acc = 0.0
+                for k in range(rv_ptr[j], rv_ptr[j + 1]):
+                    acc += rv_w[k] * state[rv_idx[k], a]
+                qj[a] = acc
+            if not _load(kernel, prm, D, sv[j], uh[j, dim:], qj, rate_v[j], y, drive, w):
+                continue
+            code = driven(kernel, prm, D, drive, y, ns, nq, tau, rtol, floor, w, y0, zero)
+            status[j] = code
+            if code != OK:
+                continue
+            counts[c] += 1
+            for a in range(ns):
+                uh[j, dim + a] = y[a]
+    return counts.sum()
+
+
+@numba.njit(_REAL_SIG, parallel=True, cache=True)
+def real_source(kernel, prm, D, stiffs, stiff_id, compliance, volume, stress, state,
+                strain_rate, dt, rtol, u, work, status):
+    """The source in step 2 (seed eq. 13), at each real particle: from its own
+    stress and state at t^n (``stress``, ``state``), integrate
+
+        sigma' = D eps_dot - D' eps_dot_vp(sigma, q),   q' = q_dot(sigma, q)
+
+    over dt at the step-2 strain rate (``strain_rate``, closure included),
+    ``D'`` the particle's held-stress stiffness (:func:`tsph_core.integrator.held_stiffness`);
+    ROS3P under error control.  The stress goes into the stress columns of
+    ``u`` (which hold the elastic update), the state into ``state``.  A
+    particle below yield at both ends of its elastic path keeps the elastic
+    update.  ``work[i]`` is the energy dissipated,
+    ``V sigma_mid : (dt eps_dot - C Delta sigma)``; ``status[i]`` an error
+    code.  Returns the number integrated."""
+    n, ns = stress.shape
+    nq = state.shape[1]
+    dim = u.shape[1] - ns
+    floor = 1e-9 * np.abs(D).max()
+    nchunk = (n + SOURCE_CHUNK - 1) // SOURCE_CHUNK
+    counts = np.zeros(nchunk, dtype=np.int64)
+    for c in prange(nchunk):
+        w = _scratch(ns, nq)
+        y, y0, qj, drive, zero = (np.empty(ns + nq), np.empty(ns + nq), np.empty(nq),
+                                  np.empty(ns), np.zeros(ns))
+        for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
+            status[i] = OK
+            work[i] = 0.0
+            if not _load(kernel, prm, D, stress[i], u[i, dim:], state[i], strain_rate[i], y,
+                         drive, w):
+                continue
+            code = driven(kernel, prm, stiffs[stiff_id[i]], drive, y, ns, nq, dt, rtol, floor,
+                          w, y0, zero)
+            status[i] = code
+            if code != OK:
+                continue
+            counts[c] += 1
+            acc = 0.0
+            for a in range(ns):
+                d = dt * strain_rate[i, a]
+                for b in range(ns):
+                    d -= compliance[a, b] * (y[b] - stress[i, b])
+                acc += 0.5 * (stress[i, a] + y[a]) * d
+            work[i] = volume[i] * acc
+            for a in range(ns):
+                u[i, dim + a] = y[a]
+            for a in range(nq):
+                state[i, a] = y[ns + a]
+    return counts.sum()
 
 
 @numba.njit(parallel=True, cache=True)
@@ -226,8 +439,10 @@ class _Slots:
 
 
 class CompiledIntegrator:
-    """The split-coupling (or source-free) step of :class:`tsph_core.integrator.TaylorIntegrator`,
-    compiled.  Same attributes after :meth:`step`: ``dissipated``, ``active_fraction``,
+    """The step of :class:`tsph_core.integrator.TaylorIntegrator`, compiled: source-free,
+    split coupling, or (for a model with a kernel) the taylor coupling, whose
+    source is integrated per particle (:meth:`_taylor`) where the reference
+    path sub-cycles an interpolated source.  Same attributes after :meth:`step`: ``dissipated``, ``active_fraction``,
     ``work``, ``power_end``, ``strain_rate``, and ``hourglass`` for the diagnostics."""
 
     def __init__(self, scene: Scene, elastic, density, boundary, model=None, parameters=None,
@@ -238,8 +453,11 @@ class CompiledIntegrator:
         if self.numerics.filter_order != 4 or self.numerics.hourglass:
             raise ValueError("the compiled backend implements the fourth-order filter "
                              "without hourglass stiffness; use backend = 'reference'")
-        if model is not None and self.numerics.source_coupling != "split":
-            raise ValueError("source_coupling = 'taylor' runs on backend = 'reference' only")
+        self._taylor_coupling = model is not None and self.numerics.source_coupling == "taylor"
+        if self._taylor_coupling and not pointwise.has_kernel(model):
+            raise ValueError(f"source_coupling = 'taylor' on the compiled backend needs a model "
+                             f"with a kernel, which {model.name!r} does not provide; set "
+                             "backend = \"reference\"")
         self.scene, self.elastic, self.density, self.boundary = scene, elastic, density, boundary
         self.model, self.parameters = model, parameters
         #: the boundary-mode projector, for the spurious-energy diagnostic only
@@ -250,7 +468,8 @@ class CompiledIntegrator:
         self.dissipated = self.active_fraction = self.work = self.power_end = 0.0
         self.strain_rate = np.zeros((nr, ns))
         self._bufs = (np.zeros((nr, nc)), np.zeros((nv, nc)), np.zeros((nr, nc, dim)),
-                      np.zeros((nv, nc)), np.zeros((nr, nc)), np.zeros((nr, nc)))
+                      np.zeros((nv, nc)), np.zeros((nr, nc)), np.zeros((nr, nc)),
+                      np.zeros((nv, ns)), np.zeros((nv, ns)))
         self._ops = tuple(np.ascontiguousarray(x) for op in (scene.rv, scene.vr)
                           for x in (op.indptr, op.indices, op.interp, op.grad))
         self._slots_half, self._slots_end = _Slots(), _Slots()
@@ -260,6 +479,10 @@ class CompiledIntegrator:
         self._power = boundary._flatten_power(dim)
         self._work = np.zeros(nr)
         self._status = np.zeros(nr, dtype=np.int64)
+        self._vstatus = np.zeros(nv, dtype=np.int64)
+        #: N_rv's structure as int64, for the virtual source's signature
+        self._rv64 = (scene.rv.indptr.astype(np.int64), scene.rv.indices.astype(np.int64),
+                      np.ascontiguousarray(scene.rv.interp, dtype=float))
         self.compliance = np.linalg.inv(elastic)
         if model is not None:
             self._compiled_source = pointwise.has_kernel(model)
@@ -338,6 +561,8 @@ class CompiledIntegrator:
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
             self.dissipated = 0.0
+        elif self._taylor_coupling:
+            self._taylor(t, dt, velocity, stress, state, displacement, strain)
         else:
             first = self._relax(t, stress, state, 0.5 * dt)
             self._elastic(t, dt, velocity, stress, displacement, strain)
@@ -355,6 +580,42 @@ class CompiledIntegrator:
                      *self._impose, self._slots_end.values(t + dt),
                      self.elastic, 1.0 / self.density, dt, self.numerics.filter_eps,
                      velocity, stress, displacement, strain, self.strain_rate, *self._bufs)
+
+    def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
+        """The source inside the two steps (seed eqs. 12-13): the elastic
+        phases of :func:`elastic_step` with :func:`virtual_source` after step 1
+        and :func:`real_source` in step 2's stress update."""
+        rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = self._ops
+        u, uh, g2, a, b, d, sv, rate_v = self._bufs
+        D, inv_rho, kernel = self.elastic, 1.0 / self.density, self.model.kernel
+        if self._loaded:
+            self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
+        half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v)
+        virtual_source(kernel, self._prm, D, *self._rv64, state, sv, rate_v, 0.5 * dt,
+                       pointwise.RTOL, uh, self._vstatus)
+        bad = np.flatnonzero(self._vstatus)
+        if bad.size:  # a virtual particle: name the real one it weighs most
+            j = int(bad[0])
+            lo, hi = rv_ptr[j], rv_ptr[j + 1]
+            heaviest = int(rv_idx[lo + np.argmax(np.abs(rv_w[lo:hi]))])
+            reason = pointwise.failure(self._vstatus[j], pointwise.MAX_STEPS)
+            raise source.SourceIntegrationError(np.array([heaviest]),
+                                                f"{reason} (model {self.model.name})")
+        gradients(vr_ptr, vr_idx, vr_g, *self._closure, self._slots_half.values(t + 0.5 * dt),
+                  uh, g2)
+        advance(D, inv_rho, dt, g2, u, self.strain_rate)
+        n = real_source(kernel, self._prm, D, self._stiffs, self._stiff_id, self.compliance,
+                        self.scene.real.volume, stress, state, self.strain_rate, dt,
+                        pointwise.RTOL, u, self._work, self._status)
+        bad = np.flatnonzero(self._status)
+        if bad.size:
+            reason = pointwise.failure(self._status[bad[0]], pointwise.MAX_STEPS)
+            raise source.SourceIntegrationError(bad, f"{reason} (model {self.model.name})")
+        finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
+               self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity, stress,
+               displacement, strain, self.strain_rate, u, a, b, d)
+        self.active_fraction = n / stress.shape[0]
+        self.dissipated = float(self._work.sum())
 
     def _relax(self, t, stress, state, tau):
         if self._loaded:
