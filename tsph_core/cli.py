@@ -153,7 +153,8 @@ def cmd_run(args) -> int:
                                      f"{exc.step - 1} are in {partial}")
     except OutputError as exc:
         bar.close()
-        kept = f"; records up to t = {sim.time:.6g} s are in {partial}" if partial.exists() else ""
+        kept = (f"; records up to t = {sim.time:.6g} s are in {partial}"
+                if sim.step_count and partial.exists() else "")
         return _fail(EXIT_INPUT, f"{args.case}: {exc}{kept}")
     except Interrupted as exc:
         bar.close()
