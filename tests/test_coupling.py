@@ -26,7 +26,7 @@ L, N = 0.2, 9
 
 #: (source_coupling, backend): the split coupling (compiled), the taylor
 #: coupling on the reference backend (explicit sub-cycling) and compiled
-#: (ROS3P driven by the step's strain rate, tsph_core.fused.real_source)
+#: (ROS3P driven by the step's strain rate, tsph_core.fused.source_in_step)
 COUPLINGS = [("split", "compiled"), ("taylor", "reference"), ("taylor", "compiled")]
 
 

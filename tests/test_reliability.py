@@ -235,7 +235,8 @@ def tmpfs(tmp_path):
     if proc.returncode:
         pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
     yield where
-    subprocess.run(["umount", str(where)], check=True)
+    # lazily: after a failed write on a full disk, HDF5 may keep the file open
+    subprocess.run(["umount", "--lazy", str(where)], check=True)
 
 
 def test_a_full_disk_stops_the_run_keeping_complete_records_and_the_good_result(tmpfs, tmp_path):

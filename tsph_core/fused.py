@@ -14,7 +14,7 @@ It runs the same scheme as the reference NumPy path of
 * or the taylor coupling (seed eqs. 12-13): the same phases with the source
   inside them, each virtual particle's step-1 stress and each real
   particle's step-2 stress integrated at its own strain rate
-  (:func:`virtual_source`, :func:`real_source`);
+  (:func:`source_in_step`);
 * everything fixed for the run (CSR operators, closure rows, constraint
   tables, held-stress stiffnesses per particle) flattened once here.
 
@@ -38,10 +38,6 @@ from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, OK, TOO_MANY_STEPS, 
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
-_VIRTUAL_SIG = types.int64(KERNEL_TYPE, _v, _m, _i, _i, _v, _m, _m, _m, types.float64,
-                           types.float64, _m, _i)
-_REAL_SIG = types.int64(KERNEL_TYPE, _v, _m, types.float64[:, :, ::1], _i, _m, _v, _m, _m, _m,
-                        types.float64, types.float64, _m, _v, _i)
 
 #: virtual particles per parallel chunk of step 1 (scratch allocated per chunk)
 CHUNK = 256
@@ -274,81 +270,42 @@ def _load(kernel, prm, D, start, end, q, rate, y, drive, w):
     return True
 
 
-@numba.njit(_VIRTUAL_SIG, parallel=True, cache=True)
-def virtual_source(kernel, prm, D, rv_ptr, rv_idx, rv_w, state, sv, rate_v, tau, rtol, uh,
-                   status):
-    """The source in step 1 (seed eq. 12), at each virtual particle: from the
-    interpolated stress ``sv`` and state ``N_rv q``, integrate
-
-        sigma' = D eps_dot - D eps_dot_vp(sigma, q),   q' = q_dot(sigma, q)
-
-    over ``tau = dt/2`` at the step-1 strain rate ``rate_v`` (ROS3P under
-    error control, :func:`tsph_core.pointwise.relax_one`), and write the
-    stress into ``uh``.  A particle below yield at both ends of its elastic
-    path keeps the elastic value already in ``uh``.  Returns the number
-    integrated; ``status[j]`` is an error code of :mod:`tsph_core.pointwise`."""
-    nv, ns = sv.shape
-    nq = state.shape[1]
-    dim = uh.shape[1] - ns
-    floor = 1e-9 * np.abs(D).max()
-    nchunk = (nv + SOURCE_CHUNK - 1) // SOURCE_CHUNK
-    counts = np.zeros(nchunk, dtype=np.int64)
-    for c in prange(nchunk):
-        w = _scratch(ns, nq)
-        y, y0, qj, drive, zero = (np.empty(ns + nq), np.empty(ns + nq), np.empty(nq),
-                                  np.empty(ns), np.zeros(ns))
-        for j in range(c * SOURCE_CHUNK, min(nv, (c + 1) * SOURCE_CHUNK)):
-            status[j] = OK
-            for a in range(nq):
-                acc = 0.0
-                for k in range(rv_ptr[j], rv_ptr[j + 1]):
-                    acc += rv_w[k] * state[rv_idx[k], a]
-                qj[a] = acc
-            if not _load(kernel, prm, D, sv[j], uh[j, dim:], qj, rate_v[j], y, drive, w):
-                continue
-            code = driven(kernel, prm, D, drive, y, ns, nq, tau, rtol, floor, w, y0, zero)
-            status[j] = code
-            if code != OK:
-                continue
-            counts[c] += 1
-            for a in range(ns):
-                uh[j, dim + a] = y[a]
-    return counts.sum()
-
-
-@numba.njit(_REAL_SIG, parallel=True, cache=True)
-def real_source(kernel, prm, D, stiffs, stiff_id, compliance, volume, stress, state,
-                strain_rate, dt, rtol, u, work, status):
-    """The source in step 2 (seed eq. 13), at each real particle: from its own
-    stress and state at t^n (``stress``, ``state``), integrate
+def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volume, start, q,
+                   rate, tau, rtol, out, col, work, status):
+    """The source inside a Taylor step (seed eqs. 12-13), particle by particle:
+    from ``start[i]`` and ``q[i]``, integrate
 
         sigma' = D eps_dot - D' eps_dot_vp(sigma, q),   q' = q_dot(sigma, q)
 
-    over dt at the step-2 strain rate (``strain_rate``, closure included),
-    ``D'`` the particle's held-stress stiffness (:func:`tsph_core.integrator.held_stiffness`);
-    ROS3P under error control.  The stress goes into the stress columns of
-    ``u`` (which hold the elastic update), the state into ``state``.  A
-    particle below yield at both ends of its elastic path keeps the elastic
-    update.  ``work[i]`` is the energy dissipated,
-    ``V sigma_mid : (dt eps_dot - C Delta sigma)``; ``status[i]`` an error
-    code.  Returns the number integrated."""
-    n, ns = stress.shape
-    nq = state.shape[1]
-    dim = u.shape[1] - ns
-    floor = 1e-9 * np.abs(D).max()
+    over ``tau`` at the strain rate ``rate[i]`` (``D = drive_stiff``; ``D' =
+    stiffs[stiff_id[i]]``, the held-stress stiffness), by :func:`driven`.
+    ``out[i, col:col + ns]`` holds the elastic update on entry and receives
+    the stress; ``q[i]`` receives the state.  A particle below yield at both
+    ends of its elastic path keeps the elastic update.  ``work[i]`` is the
+    energy dissipated, ``volume[i] sigma_mid : (tau eps_dot - C Delta sigma)``;
+    ``status[i]`` an error code of :mod:`tsph_core.pointwise`.  Returns the
+    number integrated.
+
+    Step 1 calls it for the virtual particles (``tau = dt/2``, from ``N_rv
+    sigma`` and ``N_rv q``, into the stress columns of ``u_half``), step 2
+    for the real ones (``tau = dt``, from their own ``sigma^n``, ``q^n``).
+    Compiled on first use (:func:`_compiled_source`), so that a run without
+    the taylor coupling never compiles it."""
+    n, ns = start.shape
+    nq = q.shape[1]
+    floor = 1e-9 * np.abs(drive_stiff).max()
     nchunk = (n + SOURCE_CHUNK - 1) // SOURCE_CHUNK
     counts = np.zeros(nchunk, dtype=np.int64)
     for c in prange(nchunk):
         w = _scratch(ns, nq)
-        y, y0, qj, drive, zero = (np.empty(ns + nq), np.empty(ns + nq), np.empty(nq),
-                                  np.empty(ns), np.zeros(ns))
+        y, y0, drive, zero = np.empty(ns + nq), np.empty(ns + nq), np.empty(ns), np.zeros(ns)
         for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
             status[i] = OK
             work[i] = 0.0
-            if not _load(kernel, prm, D, stress[i], u[i, dim:], state[i], strain_rate[i], y,
-                         drive, w):
+            if not _load(kernel, prm, drive_stiff, start[i], out[i, col:col + ns], q[i], rate[i],
+                         y, drive, w):
                 continue
-            code = driven(kernel, prm, stiffs[stiff_id[i]], drive, y, ns, nq, dt, rtol, floor,
+            code = driven(kernel, prm, stiffs[stiff_id[i]], drive, y, ns, nq, tau, rtol, floor,
                           w, y0, zero)
             status[i] = code
             if code != OK:
@@ -356,16 +313,30 @@ def real_source(kernel, prm, D, stiffs, stiff_id, compliance, volume, stress, st
             counts[c] += 1
             acc = 0.0
             for a in range(ns):
-                d = dt * strain_rate[i, a]
+                d = tau * rate[i, a]
                 for b in range(ns):
-                    d -= compliance[a, b] * (y[b] - stress[i, b])
-                acc += 0.5 * (stress[i, a] + y[a]) * d
+                    d -= compliance[a, b] * (y[b] - start[i, b])
+                acc += 0.5 * (start[i, a] + y[a]) * d
             work[i] = volume[i] * acc
             for a in range(ns):
-                u[i, dim + a] = y[a]
+                out[i, col + a] = y[a]
             for a in range(nq):
-                state[i, a] = y[ns + a]
+                q[i, a] = y[ns + a]
     return counts.sum()
+
+
+_SOURCE_SIG = types.int64(KERNEL_TYPE, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
+                          types.float64, types.float64, _m, types.int64, _v, _i)
+_COMPILED_SOURCE = []
+
+
+def _compiled_source():
+    """:func:`source_in_step`, compiled (and cached on disk) on first use: with
+    its explicit signature numba would otherwise compile it at import, some
+    20 s on a cold cache, for every run."""
+    if not _COMPILED_SOURCE:
+        _COMPILED_SOURCE.append(numba.njit(_SOURCE_SIG, parallel=True, cache=True)(source_in_step))
+    return _COMPILED_SOURCE[0]
 
 
 @numba.njit(parallel=True, cache=True)
@@ -479,10 +450,12 @@ class CompiledIntegrator:
         self._power = boundary._flatten_power(dim)
         self._work = np.zeros(nr)
         self._status = np.zeros(nr, dtype=np.int64)
-        self._vstatus = np.zeros(nv, dtype=np.int64)
-        #: N_rv's structure as int64, for the virtual source's signature
-        self._rv64 = (scene.rv.indptr.astype(np.int64), scene.rv.indices.astype(np.int64),
-                      np.ascontiguousarray(scene.rv.interp, dtype=float))
+        if self._taylor_coupling:  # step 1's source: the virtual particles' buffers
+            self._vstatus = np.zeros(nv, dtype=np.int64)
+            self._q_half = np.zeros((nv, len(model.state)))
+            self._virtual_stiff = np.ascontiguousarray(elastic[None])
+            self._virtual_id = np.zeros(nv, dtype=np.int64)
+            self._virtual_volume, self._virtual_work = np.zeros(nv), np.zeros(nv)
         self.compliance = np.linalg.inv(elastic)
         if model is not None:
             self._compiled_source = pointwise.has_kernel(model)
@@ -583,16 +556,21 @@ class CompiledIntegrator:
 
     def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
         """The source inside the two steps (seed eqs. 12-13): the elastic
-        phases of :func:`elastic_step` with :func:`virtual_source` after step 1
-        and :func:`real_source` in step 2's stress update."""
+        phases of :func:`elastic_step` with :func:`source_in_step` over the
+        virtual particles after step 1 and over the real ones in step 2's
+        stress update."""
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = self._ops
         u, uh, g2, a, b, d, sv, rate_v = self._bufs
         D, inv_rho, kernel = self.elastic, 1.0 / self.density, self.model.kernel
         if self._loaded:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
         half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v)
-        virtual_source(kernel, self._prm, D, *self._rv64, state, sv, rate_v, 0.5 * dt,
-                       pointwise.RTOL, uh, self._vstatus)
+        integrate = _compiled_source()
+        q_half = self._q_half
+        _interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
+        integrate(kernel, self._prm, self._virtual_stiff, self._virtual_id, D, self.compliance,
+               self._virtual_volume, sv, q_half, rate_v, 0.5 * dt, pointwise.RTOL, uh, self.dim,
+               self._virtual_work, self._vstatus)
         bad = np.flatnonzero(self._vstatus)
         if bad.size:  # a virtual particle: name the real one it weighs most
             j = int(bad[0])
@@ -604,9 +582,9 @@ class CompiledIntegrator:
         gradients(vr_ptr, vr_idx, vr_g, *self._closure, self._slots_half.values(t + 0.5 * dt),
                   uh, g2)
         advance(D, inv_rho, dt, g2, u, self.strain_rate)
-        n = real_source(kernel, self._prm, D, self._stiffs, self._stiff_id, self.compliance,
-                        self.scene.real.volume, stress, state, self.strain_rate, dt,
-                        pointwise.RTOL, u, self._work, self._status)
+        n = integrate(kernel, self._prm, self._stiffs, self._stiff_id, D, self.compliance,
+                   self.scene.real.volume, stress, state, self.strain_rate, dt, pointwise.RTOL,
+                   u, self.dim, self._work, self._status)
         bad = np.flatnonzero(self._status)
         if bad.size:
             reason = pointwise.failure(self._status[bad[0]], pointwise.MAX_STEPS)
