@@ -41,7 +41,7 @@ BASES = [
 
 #: replacements: non-finite, extreme, ill-typed, or None (the key removed)
 ODD = [
-    float("nan"), float("inf"), -float("inf"), 0, -1, 0.0, -0.0, 1e-300, -1e-300, 1e300,
+    float("nan"), float("inf"), -float("inf"), 0, -1, 0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e300,
     -1e300, 2**63, -2**63, 2**31, True, False, "", "x", "1.0", [], [1.0], {}, {"kind": "ramp"},
     None,
 ]

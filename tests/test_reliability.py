@@ -142,12 +142,14 @@ def test_a_dt_at_the_stable_limit_is_accepted_and_force_runs_beyond_it(tmp_path,
 SHORT_BAR = edit(BAR, "n = 401", "n = 41", "end = 0.003 ", "end = 0.0005 ")
 
 
+@pytest.mark.parametrize("value", ["1e-300", "5e-324"])
 @pytest.mark.parametrize("key", ["field_interval", "history_interval", "probe_interval"])
-def test_tiny_sampling_interval_records_every_step_without_hanging(key, tmp_path):
-    """An interval of 1e-300 s, far below dt, used to loop forever at step 0."""
+def test_tiny_sampling_interval_records_every_step_without_hanging(key, value, tmp_path):
+    """An interval of 1e-300 s, far below dt, used to loop forever at step 0
+    (and the smallest float, 5e-324, would overflow end / interval)."""
     path = tmp_path / "tiny.toml"
     text = SHORT_BAR.replace("field_interval = 0.0005\n", "")
-    path.write_text(text + f"{key} = 1e-300\n")
+    path.write_text(text + f"{key} = {value}\n")
     out = tmp_path / "tiny.nc"
     t0 = time.perf_counter()
     assert main(["run", str(path), "-o", str(out), "--quiet"]) == 0

@@ -65,7 +65,7 @@ class _Schedule:
         self.next = {}
 
     def __call__(self, name, interval, time, force=False):
-        if not interval:
+        if not interval or interval < self.tol:  # every step is at least one interval on
             return True
         nxt = self.next.get(name, 0.0)
         if not (force or time >= nxt - self.tol):
@@ -255,7 +255,9 @@ class Simulation:
         out, end, n = self.case.output, self.case.time.end, self.n_steps
 
         def count(interval):
-            return 1 + (n if not interval else min(n, math.ceil(end / interval - 1e-9)))
+            if not interval or interval * n <= end:  # (at most) every step
+                return 1 + n
+            return 1 + min(n, math.ceil(end / interval - 1e-9))
 
         return {"fields": count(out.field_interval or end / 10) + 1,
                 "history": count(out.history_interval) if out.history else 0,
