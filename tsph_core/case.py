@@ -90,9 +90,10 @@ class Boundary(_Strict):
 class Time(_Strict):
     end: Real = Field(gt=0, description="end time [s]; reached exactly")
     cfl: Real = Field(
-        default=0.5, gt=0,
+        default=0.5, gt=0, le=2.0,
         description=f"Courant number: dt = cfl * spacing / wave speed; in [{CFL_RANGE[0]}, "
-        f"{CFL_RANGE[1]}], the measured stable range (docs/stability.md) [-]",
+        f"{CFL_RANGE[1]}], the measured stable range (docs/stability.md; with --force, up to "
+        "2) [-]",
     )
     dt: Real | None = Field(
         default=None, gt=0,
@@ -108,9 +109,9 @@ class Time(_Strict):
 
 class Numerics(_Strict):
     h_factor: Real = Field(
-        default=1.0, gt=0,
+        default=1.0, ge=0.5, le=2.0,
         description=f"smoothing length h = h_factor * spacing [-]; support is 2h.  Accepted "
-        f"in [{H_FACTOR_RANGE[0]}, {H_FACTOR_RANGE[1]}], where the stability map measures "
+        f"in [{H_FACTOR_RANGE[0]}, {H_FACTOR_RANGE[1]}] (with --force, in [0.5, 2]), where the stability map measures "
         "every boundary set stable for cfl 0.1-1.0 (1.2 grows about 1.5e-5 per step in 1D "
         "at cfl 0.1; docs/stability.md)",
     )
