@@ -51,6 +51,7 @@ class Model:
 
 DEFECTS = {
     "import error": ("", "raise ImportError('No module named tsph_missing_dependency')\n"),
+    "RuntimeError at import": ("", "raise RuntimeError('licence server not reachable')\n"),
     "missing docstring": ('    """A Perzyna von Mises model written for the plugin tests."""\n', ""),
     "wrong signature": ("    def source(prm, stress, state):", "    def source(prm, stress):"),
     "shape (n, 1) in 2D": ("        # DEFECT\n", "        ep = ep[:, :1]\n"),
@@ -65,6 +66,7 @@ DEFECTS = {
 }
 EXPECTED = {
     "import error": "failed to import: ImportError: No module named tsph_missing_dependency",
+    "RuntimeError at import": "failed to import: RuntimeError: licence server not reachable",
     "missing docstring": "has no docstring",
     "wrong signature": "`source` must take (parameters, stress, state)",
     "shape (n, 1) in 2D": "eps_dot_vp of shape (",
