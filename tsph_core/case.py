@@ -381,16 +381,148 @@ class Case(_Strict):
         return self._parameters
 
 
-def load_case(path: str | Path, force: bool = False) -> Case:
+class OverrideError(ValueError):
+    """A ``--set KEY=VALUE`` that names no key of the case, or is malformed."""
+
+
+def _key_path(key: str) -> list[str | int]:
+    """``"boundary[2].velocity.y"`` -> ``["boundary", 2, "velocity", "y"]``."""
+    out: list[str | int] = []
+    for part in key.split("."):
+        name, _, rest = part.partition("[")
+        if not name and not out:
+            raise OverrideError(f"--set {key}: a key starts with a section name, e.g. time.end")
+        if name:
+            out.append(name)
+        while rest:
+            index, sep, rest = rest.partition("]")
+            if not sep or not index.isdigit():
+                raise OverrideError(f"--set {key}: an index is written [N], N a whole number")
+            out.append(int(index))
+            rest = rest.removeprefix("[")
+    if not out or any(k == "" for k in out):
+        raise OverrideError(f"--set {key}: empty key")
+    return out
+
+
+def _value(raw: str):
+    """A TOML value (``0.02``, ``true``, ``[1, 2]``, ``{ kind = "ramp", ... }``,
+    ``"text"``); anything else is taken as a string (``linear_elastic``)."""
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
+
+def _model_at(cls, node):
+    """The pydantic model class a field annotation ``cls`` holds for the data
+    ``node`` (a union resolved by its ``kind``), or None."""
+    import typing
+
+    origin = typing.get_origin(cls)
+    if origin is Annotated:
+        return _model_at(typing.get_args(cls)[0], node)
+    if origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+        models = [m for m in (_model_at(a, node) for a in typing.get_args(cls)) if m]
+        kind = node.get("kind") if isinstance(node, dict) else None
+        for m in models:
+            f = m.model_fields.get("kind")
+            if f is not None and kind in typing.get_args(f.annotation):
+                return m
+        return models[0] if len(models) == 1 else None
+    if isinstance(cls, type) and issubclass(cls, BaseModel):
+        return cls
+    return None
+
+
+def _keys_at(data: dict, path: list) -> list[str] | None:
+    """The keys the case accepts in the table at ``path`` of ``data`` (str
+    keys, int list indices), or None where that is open (a table of
+    components, a load) or not known."""
+    import typing
+
+    cls, node = Case, data
+    for k in path:
+        if isinstance(k, int):
+            node = node[k] if isinstance(node, list) and k < len(node) else {}
+            continue
+        if cls is None or cls is Material or k not in cls.model_fields:
+            return None
+        node = node.get(k, {}) if isinstance(node, dict) else {}
+        ann = cls.model_fields[k].annotation
+        if typing.get_origin(ann) is list:
+            ann = typing.get_args(ann)[0]  # the entries' model; an index follows
+        cls = _model_at(ann, node)
+    if cls is Material:
+        try:
+            model = registry.load(node.get("model", ""))
+        except registry.ModelError:
+            return None
+        return ["model"] + [f.alias or n for n, f in model.Parameters.model_fields.items()]
+    return list(cls.model_fields) if cls is not None else None
+
+
+def _dotted(path) -> str:
+    return "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in path).lstrip(".")
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Set each ``KEY=VALUE`` of ``overrides`` in the raw case ``data`` (in
+    place, before validation, so a value is checked like one in the file).
+    Keys are dotted, with ``[N]`` for the N-th (from 0) entry of a list:
+    ``time.end=0.02``, ``material.gamma=2``,
+    ``boundary[2].velocity.y={ kind = "ramp", value = -2.0, t0 = 0.05 }``.
+    Raises :class:`OverrideError` naming the key and the valid ones."""
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise OverrideError(f"--set {item!r}: expected KEY=VALUE, e.g. time.end=0.02")
+        path = _key_path(key)
+        node, where = data, []
+        for k in path[:-1]:
+            if isinstance(k, int):
+                if not isinstance(node, list) or k >= len(node):
+                    count = len(node) if isinstance(node, list) else 0
+                    raise OverrideError(f"--set {key}: {_dotted(where)} has {count} entries"
+                                        + (f", [0] to [{count - 1}]" if count else ""))
+                node = node[k]
+            else:
+                known = _keys_at(data, where)
+                if known is not None and k not in known:
+                    raise OverrideError(f"--set {key}: unknown key {k!r}; valid keys of "
+                                        f"{_dotted(where) or 'the case'}: {', '.join(known)}")
+                if not isinstance(node, dict):
+                    raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+                node = node.setdefault(k, {})
+            where.append(k)
+        last = path[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last >= len(node):
+                raise OverrideError(f"--set {key}: no entry [{last}] there")
+        else:
+            known = _keys_at(data, where)
+            if known is not None and last not in known:
+                raise OverrideError(f"--set {key}: unknown key {last!r}; valid keys of "
+                                    f"{_dotted(where) or 'the case'}: {', '.join(known)}")
+            if not isinstance(node, dict):
+                raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+        node[last] = _value(raw.strip())
+    return data
+
+
+def load_case(path: str | Path, force: bool = False, overrides=()) -> Case:
     """Read and validate a TOML (or ``.json``) case file.
 
     ``output.file`` defaults to the file's stem with ``.nc``.  ``force``
     accepts a Courant number or ``h_factor`` outside the measured stable
-    region, with a :class:`StabilityWarning`.
+    region, with a :class:`StabilityWarning`.  ``overrides`` are
+    ``KEY=VALUE`` strings (:func:`apply_overrides`).
     """
     path = Path(path)
     text = path.read_text()
     data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    apply_overrides(data, overrides)
     case = Case.model_validate(data, context={"force": force})
     if case.output.file is None:
         case.output.file = path.with_suffix(".nc").name

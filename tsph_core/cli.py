@@ -1,7 +1,9 @@
 """The ``tsph`` command line.
 
-    tsph run CASE [-o OUT] [--quiet]     run a case, write its netCDF result
-    tsph check CASE                      validate a case and summarise it
+    tsph run CASE [-o OUT] [--set KEY=VALUE ...] [--quiet] [--force]
+                                         run a case, write its netCDF result
+    tsph check CASE [--set KEY=VALUE ...] [--force]
+                                         validate a case and summarise it
     tsph models [--check NAME]           list installed models, or check one
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
@@ -78,21 +80,29 @@ def _validation_message(exc: ValidationError) -> str:
     return "; ".join(dict.fromkeys(parts))
 
 
-def load(path: str, output: str | None = None, force: bool = False):
+def load(path: str, output: str | None = None, force: bool = False, overrides=()):
     """Load a case file; raises :class:`InputError` with a one-paragraph message.
 
-    ``force`` accepts a case outside the measured stable region, with a warning."""
-    from .case import load_case
+    ``force`` accepts a case outside the measured stable region, with a
+    warning; ``overrides`` are ``--set KEY=VALUE`` strings."""
+    from .case import OverrideError, load_case
 
     p = Path(path)
     try:
-        case = load_case(p, force=force)
+        case = load_case(p, force=force, overrides=overrides)
+    except OverrideError as exc:
+        raise InputError(f"{p}: {exc}") from None
     except FileNotFoundError:
         raise InputError(f"{p}: no such file") from None
     except IsADirectoryError:
         raise InputError(f"{p}: is a directory, not a case file") from None
     except ValidationError as exc:
-        raise InputError(f"{p}: invalid case file: {_validation_message(exc)}") from None
+        message = _validation_message(exc)
+        for item in overrides:  # name the override a problem comes from
+            key = re.sub(r"\[(\d+)\]", r".\1", item.partition("=")[0].strip())
+            if f"{key}:" in message or f"{key}." in message:
+                message += f" (from --set {item})"
+        raise InputError(f"{p}: invalid case file: {message}") from None
     except UnicodeDecodeError:
         raise InputError(f"{p}: not a text file") from None
     except ValueError as exc:  # tomllib.TOMLDecodeError and json.JSONDecodeError
@@ -121,7 +131,7 @@ def cmd_run(args) -> int:
     from .recorder import OutputError, partial_path
     from .simulation import Interrupted, NumericalFailure
 
-    case = load(args.case, args.output, args.force)
+    case = load(args.case, args.output, args.force, args.set)
     out = case.output.file
     if Path(out).resolve() == Path(args.case).resolve():
         raise InputError(f"{args.case}: the output file {out} is the case file itself; "
@@ -215,7 +225,7 @@ def _warn_spurious(sim) -> None:
 def cmd_check(args) -> int:
     from .boundary import is_free
 
-    case = load(args.case, force=args.force)
+    case = load(args.case, force=args.force, overrides=args.set)
     sim = _simulation(case, args.case)
     g = case.geometry
     shape = f"bar, L = {g.length} m" if g.kind == "bar" else (
@@ -355,6 +365,12 @@ FORCE_HELP = ("accept a Courant number (time.cfl, time.dt) or numerics.h_factor 
               "the measured stable region, with a warning (docs/stability.md)")
 
 
+SET_HELP = ("override a key of the case file (repeat): dotted, [N] for a list entry, the "
+            "value in TOML syntax, e.g. --set time.end=0.02 --set material.gamma=2 "
+            "--set 'boundary[2].velocity.y=-2.0'; validated like the file and recorded in "
+            "the result's case attribute")
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"tsph: warning: {message}", file=sys.stderr)
 
@@ -370,10 +386,12 @@ def main(argv=None) -> int:
     p.add_argument("-o", "--output", help="result file (default: output.file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a case file and print a summary")
     p.add_argument("case")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("models", help="list installed models, parameters and state")
     p.add_argument("--markdown", action="store_true", help="print docs/models.md")

@@ -59,6 +59,13 @@ def case_markdown() -> str:
         "`[material]` holds `model` and that model's parameters, listed in docs/models.md",
         "and by `tsph models`. `tsph schema` prints the JSON Schema.",
         "",
+        "`tsph run` and `tsph check` take `--set KEY=VALUE` (repeated) to override a key",
+        "without editing the file: dotted keys, `[N]` for the N-th entry (from 0) of a",
+        "list, the value in TOML syntax, e.g. `--set time.end=0.02 --set material.gamma=2",
+        "--set 'boundary[2].velocity.y=-2.0'`. An override is validated like the file, an",
+        "unknown key is an error that lists the valid ones, and the result's `case`",
+        "attribute records the case as run.",
+        "",
     ]
 
     def resolve(node):
