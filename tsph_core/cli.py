@@ -308,11 +308,14 @@ def cmd_point(args) -> int:
     if args.output:
         ds.to_netcdf(args.output, engine="netcdf4")
     names = [v for v in ds.data_vars if v != "substeps"]
-    print(f"{'time [s]':>12} " + " ".join(f"{n:>14}" for n in names))
-    for k in range(0, ds.sizes["time"], max(1, ds.sizes["time"] // 10)):
-        print(f"{float(ds.time[k]):12.5g} " + " ".join(f"{float(ds[n][k]):14.6g}" for n in names))
-    k = ds.sizes["time"] - 1
-    print(f"{float(ds.time[k]):12.5g} " + " ".join(f"{float(ds[n][k]):14.6g}" for n in names))
+    heads = [f"{n} [{ds[n].attrs.get('units', '-')}]" for n in names]
+    width = max(14, *(len(h) for h in heads))
+    print(f"{'time [s]':>12} " + " ".join(f"{h:>{width}}" for h in heads))
+    n = ds.sizes["time"]
+    rows = sorted(set(range(0, n, max(1, n // 10))) | {n - 1})  # every tenth, and the last once
+    for k in rows:
+        print(f"{float(ds.time[k]):12.5g} "
+              + " ".join(f"{float(ds[v][k]):{width}.6g}" for v in names))
     return 0
 
 
@@ -380,6 +383,9 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true",
                         help="show tracebacks behind errors (a plugin's code included)")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"tsph {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a case file and write its netCDF result")
     p.add_argument("case")

@@ -9,6 +9,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
+from .recorder import snapshot  # noqa: E402
+
 
 class PlotError(ValueError):
     pass
@@ -30,7 +32,10 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
     ds = _fields(path)
     if var not in ds:
         raise PlotError(f"{path}: no field {var!r}; fields are {sorted(ds.data_vars)}")
-    snap = ds.isel(time=-1) if time is None else ds.sel(time=time, method="nearest")
+    try:
+        snap = snapshot(ds, time, path)
+    except ValueError as exc:
+        raise PlotError(str(exc)) from None
     x = snap["x"].values.copy()
     y = snap["y"].values.copy() if "y" in snap.coords else np.zeros_like(x)
     if deformed:

@@ -270,8 +270,9 @@ class Recorder:
             "tsph_version": __version__,
             "start_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "end_time": "",
-            "conventions": "SI units; stress tension positive; energies per unit "
-                           + ("area" if dim == 1 else "thickness"),
+            "Conventions": "CF-1.10",
+            "comment": "SI units; stress tension positive; energies per unit "
+                       + ("area" if dim == 1 else "thickness"),
         })
         root.to_netcdf(self.path, mode="w", engine="netcdf4")
         x = sim.real.x
@@ -283,8 +284,11 @@ class Recorder:
             {v.name: (("time", "particle"), np.zeros((0, n)), _attrs(v)) for v in self.fields},
             coords=coords,
         )
+        # no fill value on the reference positions; time keeps netCDF's
+        # default fill, which marks a record whose write was interrupted
+        fixed = {a: {"_FillValue": None} for a in AXES[:dim]}
         fields.to_netcdf(self.path, group="fields", mode="a", unlimited_dims=["time"],
-                         engine="netcdf4")
+                         engine="netcdf4", encoding=fixed)
         if self.probe_names:
             at = np.asarray([p.at for p in out.probes])
             pcoords = {"time": coords["time"], "probe": ("probe", np.array(self.probe_names, dtype=object))}
@@ -296,7 +300,7 @@ class Recorder:
                 coords=pcoords,
             )
             probes.to_netcdf(self.path, group="probes", mode="a", unlimited_dims=["time"],
-                             engine="netcdf4")
+                             engine="netcdf4", encoding=fixed)
         if self.history:
             hist = xr.Dataset({v.name: (("time",), np.zeros(0), _attrs(v)) for v in self.history},
                               coords={"time": coords["time"]})
@@ -389,3 +393,17 @@ def open_result(path) -> xr.DataTree:
         if not complete.all():
             tree[name] = xr.DataTree(tree[name].to_dataset().isel(time=np.flatnonzero(complete)))
     return tree
+
+
+def snapshot(ds, time, path):
+    """The snapshot of the fields ``ds`` nearest ``time`` [s] (default: the
+    last).  A time outside the recorded span, by more than half the largest
+    gap between snapshots, is a ``ValueError`` naming the span."""
+    if time is None:
+        return ds.isel(time=-1)
+    t = ds["time"].values
+    slack = 0.5 * (np.diff(t).max() if t.size > 1 else 0.0)
+    if not (t[0] - slack <= time <= t[-1] + slack):
+        raise ValueError(f"{path}: --time {time:g} s is outside the recorded snapshots, "
+                         f"{t[0]:g} s to {t[-1]:g} s")
+    return ds.sel(time=time, method="nearest")

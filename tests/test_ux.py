@@ -1,0 +1,64 @@
+"""Small command-line and file-format items of issue 13 (item 6, the
+out-of-range time; item 7, the point table; item 8, --version and CF)."""
+from pathlib import Path
+
+import netCDF4
+import pytest
+
+import tsph_core as tsph
+from tsph_core.cli import main
+
+ROOT = Path(__file__).parents[1]
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ux") / "elastic.nc"
+    case = tsph.load_case(ROOT / "examples" / "soil_elastic.toml")
+    case.time.end = 0.01
+    case.output.field_interval = 0.005
+    tsph.Simulation(case).run(out).close()
+    return out
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"tsph {tsph.__version__}"
+
+
+def test_cf_conventions_and_no_fill_value_on_reference_positions(result):
+    with netCDF4.Dataset(result) as nc:
+        assert nc.getncattr("Conventions") == "CF-1.10"
+        for group in ("fields", "probes"):
+            for name in ("x", "y"):
+                assert "_FillValue" not in nc[group][name].ncattrs(), (group, name)
+            assert nc[group]["x"].units == "m"
+
+
+@pytest.mark.parametrize("command", [["plot", "--var", "stress_yy"], ["bands"]])
+def test_a_time_outside_the_snapshots_is_an_error(command, result, tmp_path, capsys):
+    argv = [command[0], str(result), *command[1:], "--time", "0.5"]
+    if command[0] == "plot":
+        argv += ["-o", str(tmp_path / "f.png")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--time 0.5 s is outside the recorded snapshots, 0 s to 0.01 s" in err, err
+    assert not (tmp_path / "f.png").exists()
+
+
+def test_a_time_within_the_snapshots_draws_the_nearest(result, tmp_path):
+    assert main(["plot", str(result), "--var", "stress_yy", "--time", "0.006",
+                 "-o", str(tmp_path / "f.png")]) == 0
+
+
+def test_point_table_has_units_and_no_repeated_row(capsys):
+    params = dict(density=2000, E=2e8, nu=0.3, gamma=50, sigma_y0=5e5, sigma_y_min=5e4)
+    argv = ["point", "perzyna_von_mises", "--strain-rate", "0.1", "--t-end", "0.05",
+            "--steps", "20"] + [a for k, v in params.items() for a in ("--param", f"{k}={v}")]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split() == ["time", "[s]", "stress_xx", "[Pa]", "ebar_vp", "[1]"]
+    times = [float(line.split()[0]) for line in lines[1:]]
+    assert len(times) == len(set(times)) and times[-1] == pytest.approx(0.05)
