@@ -39,7 +39,7 @@ def test_a_valid_override_is_validated_applied_and_recorded(tmp_path):
     ("time.end", "expected KEY=VALUE"),
     ("time.end=abc", "time.end: Input should be a valid number (from --set time.end=abc)"),
     ("material.gamma=-1", "material.gamma: Input should be greater than 0"),
-    ("boundary[2].velocity.y.t0=nan", "boundary.2.velocity.y.ramp.t0: Input should be a finite"),
+    ("boundary[2].velocity.y.t0=nan", 'boundary[2] (side "top").velocity.y.ramp.t0: Input should be a finite'),
 ])
 def test_a_bad_override_exits_2_naming_the_key(item, message, capsys):
     assert main(["check", str(HALF), "--set", item]) == 2

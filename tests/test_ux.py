@@ -62,3 +62,20 @@ def test_point_table_has_units_and_no_repeated_row(capsys):
     assert lines[0].split() == ["time", "[s]", "stress_xx", "[Pa]", "ebar_vp", "[1]"]
     times = [float(line.split()[0]) for line in lines[1:]]
     assert len(times) == len(set(times)) and times[-1] == pytest.approx(0.05)
+
+
+def test_importing_the_package_and_the_help_load_no_heavy_module():
+    """``import tsph_core`` and ``tsph --help`` load neither numba, scipy,
+    xarray nor matplotlib (the names are imported on first use); times are
+    in benchmarks/startup.py."""
+    import subprocess
+    import sys
+
+    code = ("import sys, tsph_core, tsph_core.cli\n"
+            "try:\n    tsph_core.cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "heavy = [m for m in ('numba', 'scipy', 'xarray', 'matplotlib', 'netCDF4') "
+            "if m in sys.modules]\nprint('HEAVY', heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert "HEAVY []" in out, out
+    assert tsph.Simulation.__name__ == "Simulation"  # and the names are still there

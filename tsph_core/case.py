@@ -303,8 +303,8 @@ class Case(_Strict):
                     if (b.side, comp) in held:
                         j, other = held[b.side, comp]
                         raise ValueError(
-                            f"boundary.{i}: the {kind} {comp!r} of side {b.side!r} conflicts "
-                            f"with the {other} {comp!r} that boundary.{j} prescribes there; "
+                            f"boundary[{i}]: the {kind} {comp!r} of side {b.side!r} conflicts "
+                            f"with the {other} {comp!r} that boundary[{j}] prescribes there; "
                             "give each component of a side once"
                         )
                     held[b.side, comp] = (i, kind)
@@ -511,6 +511,15 @@ def apply_overrides(data: dict, overrides) -> dict:
     return data
 
 
+def read_data(path: str | Path, overrides=()) -> dict:
+    """The raw (unvalidated) data of a TOML or ``.json`` case file, with the
+    ``overrides`` applied."""
+    path = Path(path)
+    text = path.read_text()
+    data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    return apply_overrides(data, overrides)
+
+
 def load_case(path: str | Path, force: bool = False, overrides=()) -> Case:
     """Read and validate a TOML (or ``.json``) case file.
 
@@ -519,10 +528,7 @@ def load_case(path: str | Path, force: bool = False, overrides=()) -> Case:
     region, with a :class:`StabilityWarning`.  ``overrides`` are
     ``KEY=VALUE`` strings (:func:`apply_overrides`).
     """
-    path = Path(path)
-    text = path.read_text()
-    data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    apply_overrides(data, overrides)
+    data = read_data(path, overrides)
     case = Case.model_validate(data, context={"force": force})
     if case.output.file is None:
         case.output.file = path.with_suffix(".nc").name

@@ -80,6 +80,25 @@ def _validation_message(exc: ValidationError) -> str:
     return "; ".join(dict.fromkeys(parts))
 
 
+def _boundary_locations(message: str, path, overrides) -> str:
+    """``boundary.2.velocity.y`` -> ``boundary[2] (side "top").velocity.y``: the
+    index as ``--set`` writes it, with the side it names."""
+    from .case import read_data
+
+    try:
+        entries = read_data(path, overrides).get("boundary", [])
+    except Exception:  # noqa: BLE001 - only a nicer location is lost
+        entries = []
+
+    def side(m):
+        i = int(m.group(1))
+        entry = entries[i] if isinstance(entries, list) and i < len(entries) else None
+        name = entry.get("side") if isinstance(entry, dict) else None
+        return f"boundary[{i}]" + (f' (side "{name}")' if isinstance(name, str) else "")
+
+    return re.sub(r"\bboundary\.(\d+)", side, message)
+
+
 def load(path: str, output: str | None = None, force: bool = False, overrides=()):
     """Load a case file; raises :class:`InputError` with a one-paragraph message.
 
@@ -98,11 +117,13 @@ def load(path: str, output: str | None = None, force: bool = False, overrides=()
         raise InputError(f"{p}: is a directory, not a case file") from None
     except ValidationError as exc:
         message = _validation_message(exc)
+        notes = ""
         for item in overrides:  # name the override a problem comes from
             key = re.sub(r"\[(\d+)\]", r".\1", item.partition("=")[0].strip())
             if f"{key}:" in message or f"{key}." in message:
-                message += f" (from --set {item})"
-        raise InputError(f"{p}: invalid case file: {message}") from None
+                notes += f" (from --set {item})"
+        message = _boundary_locations(message, p, overrides)
+        raise InputError(f"{p}: invalid case file: {message}{notes}") from None
     except UnicodeDecodeError:
         raise InputError(f"{p}: not a text file") from None
     except ValueError as exc:  # tomllib.TOMLDecodeError and json.JSONDecodeError
@@ -128,7 +149,8 @@ def _simulation(case, path):
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from .recorder import OutputError, partial_path
+    from .errors import OutputError
+    from .recorder import partial_path
     from .simulation import Interrupted, NumericalFailure
 
     case = load(args.case, args.output, args.force, args.set)
@@ -444,7 +466,7 @@ def main(argv=None) -> int:
     warnings.showwarning = _show_warning  # one line, no source location
     from .registry import ModelError
 
-    from .recorder import OutputError
+    from .errors import OutputError
 
     try:
         return args.func(args)

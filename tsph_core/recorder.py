@@ -51,6 +51,7 @@ import netCDF4  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
+from .errors import OutputBusy, OutputError  # noqa: E402, F401 (re-exported)
 from .model import STRESS_COMPONENTS  # noqa: E402
 
 AXES = ("x", "y")
@@ -111,15 +112,6 @@ def history_variables(sim) -> list[Variable]:
             out.append(Variable(f"max_{sv.name}", sv.units, f"largest {sv.long_name}",
                                 lambda s, k=k: float(s.real.state[:, k].max())))
     return out
-
-
-class OutputError(RuntimeError):
-    """The result file cannot be written (a path, a permission, a full disk):
-    exit status 2 from the command line."""
-
-
-class OutputBusy(OutputError):
-    """Another run holds the lock on this output."""
 
 
 def partial_path(path) -> Path:
