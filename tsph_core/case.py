@@ -466,6 +466,16 @@ def _dotted(path) -> str:
     return "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in path).lstrip(".")
 
 
+def _check_key(data, where, node, k, key) -> None:
+    """``k`` must be a key the case accepts in the table ``node`` at ``where``."""
+    known = _keys_at(data, where)
+    if known is not None and k not in known:
+        raise OverrideError(f"--set {key}: unknown key {k!r}; valid keys of "
+                            f"{_dotted(where) or 'the case'}: {', '.join(known)}")
+    if not isinstance(node, dict):
+        raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+
+
 def apply_overrides(data: dict, overrides) -> dict:
     """Set each ``KEY=VALUE`` of ``overrides`` in the raw case ``data`` (in
     place, before validation, so a value is checked like one in the file).
@@ -488,12 +498,7 @@ def apply_overrides(data: dict, overrides) -> dict:
                                         + (f", [0] to [{count - 1}]" if count else ""))
                 node = node[k]
             else:
-                known = _keys_at(data, where)
-                if known is not None and k not in known:
-                    raise OverrideError(f"--set {key}: unknown key {k!r}; valid keys of "
-                                        f"{_dotted(where) or 'the case'}: {', '.join(known)}")
-                if not isinstance(node, dict):
-                    raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+                _check_key(data, where, node, k, key)
                 node = node.setdefault(k, {})
             where.append(k)
         last = path[-1]
@@ -501,12 +506,7 @@ def apply_overrides(data: dict, overrides) -> dict:
             if not isinstance(node, list) or last >= len(node):
                 raise OverrideError(f"--set {key}: no entry [{last}] there")
         else:
-            known = _keys_at(data, where)
-            if known is not None and last not in known:
-                raise OverrideError(f"--set {key}: unknown key {last!r}; valid keys of "
-                                    f"{_dotted(where) or 'the case'}: {', '.join(known)}")
-            if not isinstance(node, dict):
-                raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+            _check_key(data, where, node, last, key)
         node[last] = _value(raw.strip())
     return data
 
