@@ -9,6 +9,7 @@
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
+    tsph export OUT [-o DIR]             ParaView time series (.vtu per snapshot, .pvd)
 
 Exit status: 0 success; 2 invalid input (a model that breaks the model
 contract included) or an output that cannot be written; 3 numerical
@@ -359,6 +360,22 @@ def cmd_bands(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .export import export_vtu
+
+    path = Path(args.result)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    try:
+        pvd = export_vtu(path, args.output)
+    except (KeyError, ValueError) as exc:
+        raise InputError(f"{path}: cannot export: {str(exc).strip(chr(39))}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot export: {exc.strerror or exc}") from None
+    print(f"wrote {pvd} (open it in ParaView)")
+    return 0
+
+
 def cmd_schema(args) -> int:
     from .case import Case
     from .docs import case_markdown
@@ -440,6 +457,12 @@ def main(argv=None) -> int:
     p = sub.add_parser("schema", help="print the case file's JSON Schema")
     p.add_argument("--markdown", action="store_true", help="print docs/case-file.md instead")
     p.set_defaults(func=cmd_schema)
+    p = sub.add_parser("export", help="write a result's snapshots for ParaView (.vtu + .pvd)")
+    p.add_argument("result")
+    p.add_argument("--format", choices=["vtu"], default="vtu",
+                   help="VTK XML unstructured grids with a .pvd time collection")
+    p.add_argument("-o", "--output", metavar="DIR", help="directory (default: beside the result)")
+    p.set_defaults(func=cmd_export)
     p = sub.add_parser("bands", help="find shear bands in a result's final field")
     p.add_argument("result")
     p.add_argument("--var", default="ebar_vp")
