@@ -57,3 +57,8 @@ def test_values_are_toml_and_a_bare_word_is_a_string():
     assert data["numerics"] == {"backend": "reference"}  # a missing table is created
     with pytest.raises(OverrideError, match="an index is written"):
         apply_overrides(data, ["boundary[x].side=top"])
+
+
+def test_load_case_takes_a_string_path_too():
+    case = tsph.load_case(str(BAR), overrides=["time.end=0.001"])
+    assert case.time.end == 0.001 and case.output.file == "bar_pulse.nc"

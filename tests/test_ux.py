@@ -79,3 +79,21 @@ def test_importing_the_package_and_the_help_load_no_heavy_module():
                          check=True).stdout
     assert "HEAVY []" in out, out
     assert tsph.Simulation.__name__ == "Simulation"  # and the names are still there
+
+
+def test_lattice_indices_and_the_grid_view(result):
+    """fields carry the lattice indices i, j; tsph.on_lattice gives (time, y, x)
+    with each value where the particle is."""
+    import numpy as np
+
+    with tsph.open_result(result) as tree:
+        ds = tree["fields"].ds.load()
+    d = 0.025
+    np.testing.assert_array_equal(ds["i"].values, np.rint(ds["x"].values / d))
+    np.testing.assert_array_equal(ds["j"].values, np.rint(ds["y"].values / d))
+    grid = tsph.on_lattice(ds)
+    assert grid["stress_yy"].dims == ("time", "y", "x") and dict(grid.sizes) == {
+        "time": 3, "y": 41, "x": 21}
+    for k in (0, 137, 860):
+        at = grid["stress_yy"].isel(time=-1).sel(x=ds.x.values[k], y=ds.y.values[k])
+        assert float(at) == float(ds["stress_yy"].isel(time=-1)[k])

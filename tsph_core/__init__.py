@@ -23,6 +23,7 @@ _EXPORTS = {
     "material_point": "point",
     "OutputError": "errors",
     "open_result": "recorder",
+    "on_lattice": "recorder",
     "partial_path": "recorder",
     "Interrupted": "simulation",
     "NumericalFailure": "simulation",

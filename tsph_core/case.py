@@ -528,6 +528,7 @@ def load_case(path: str | Path, force: bool = False, overrides=()) -> Case:
     region, with a :class:`StabilityWarning`.  ``overrides`` are
     ``KEY=VALUE`` strings (:func:`apply_overrides`).
     """
+    path = Path(path)
     data = read_data(path, overrides)
     case = Case.model_validate(data, context={"force": force})
     if case.output.file is None:

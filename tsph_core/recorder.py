@@ -55,6 +55,8 @@ from .errors import OutputBusy, OutputError  # noqa: E402, F401 (re-exported)
 from .model import STRESS_COMPONENTS  # noqa: E402
 
 AXES = ("x", "y")
+#: the lattice index coordinates of the fields, along x and y
+LATTICE = ("i", "j")
 
 
 @dataclass(frozen=True)
@@ -271,6 +273,10 @@ class Recorder:
         coords = {"time": ("time", np.zeros(0), {"units": "s", "long_name": "time"})}
         for c, a in enumerate(AXES[:dim]):
             coords[a] = ("particle", x[:, c], {"units": "m", "long_name": f"reference {a}"})
+        spacing = sim.scene.spacing
+        for c, a in enumerate(LATTICE[:dim]):  # the lattice indices, from 0 at the origin
+            coords[a] = ("particle", np.rint(x[:, c] / spacing).astype(np.int32),
+                         {"units": "1", "long_name": f"lattice index along {AXES[c]}"})
         n = sim.real.n
         fields = xr.Dataset(
             {v.name: (("time", "particle"), np.zeros((0, n)), _attrs(v)) for v in self.fields},
@@ -279,8 +285,9 @@ class Recorder:
         # no fill value on the reference positions; time keeps netCDF's
         # default fill, which marks a record whose write was interrupted
         fixed = {a: {"_FillValue": None} for a in AXES[:dim]}
+        on_lattice_too = {**fixed, **{a: {"_FillValue": None} for a in LATTICE[:dim]}}
         fields.to_netcdf(self.path, group="fields", mode="a", unlimited_dims=["time"],
-                         engine="netcdf4", encoding=fixed)
+                         engine="netcdf4", encoding=on_lattice_too)
         if self.probe_names:
             at = np.asarray([p.at for p in out.probes])
             pcoords = {"time": coords["time"], "probe": ("probe", np.array(self.probe_names, dtype=object))}
@@ -399,3 +406,15 @@ def snapshot(ds, time, path):
         raise ValueError(f"{path}: --time {time:g} s is outside the recorded snapshots, "
                          f"{t[0]:g} s to {t[-1]:g} s")
     return ds.sel(time=time, method="nearest")
+
+
+def on_lattice(ds):
+    """The particle fields of ``ds`` (a result's ``fields`` group) on the
+    lattice: dimensions ``(time, y, x)`` in 2D, ``(time, x)`` in 1D, with the
+    reference positions as coordinates, so that ``.plot()`` draws a map with
+    the right axes and units.  ``ds.i`` and ``ds.j`` are the lattice indices."""
+    index = [a for a in ("y", "x") if a in ds.coords]
+    out = ds.drop_vars([v for v in LATTICE if v in ds.coords])
+    if len(index) == 1:
+        return out.swap_dims(particle=index[0]).sortby(index[0])
+    return out.set_index(particle=index).unstack("particle")
