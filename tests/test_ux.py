@@ -97,3 +97,37 @@ def test_lattice_indices_and_the_grid_view(result):
     for k in (0, 137, 860):
         at = grid["stress_yy"].isel(time=-1).sel(x=ds.x.values[k], y=ds.y.values[k])
         assert float(at) == float(ds["stress_yy"].isel(time=-1)[k])
+
+
+def test_figure_labels_units_and_colour_maps(result, tmp_path):
+    """Labels are long names with SI-prefixed units; a signed field gets a
+    diverging map centred on zero, a one-signed field viridis."""
+    import matplotlib.pyplot as plt
+
+    from tsph_core.plot import plot_field, plot_history
+
+    fig, ax = plt.subplots()
+    plot_field(result, "stress_xy", None, ax=ax)
+    art = ax.collections[0]
+    lo, hi = art.get_clim()
+    assert art.get_cmap().name == "RdBu_r" and lo == -hi < 0
+    assert fig.axes[1].get_ylabel() == "Cauchy stress xy (tension positive) [kPa]"
+    plt.close(fig)
+    fig, ax = plt.subplots()
+    plot_field(result, "stress_yy", None, ax=ax)
+    assert ax.collections[0].get_cmap().name == "viridis"  # compressed everywhere
+    assert ax.get_title().startswith("Cauchy stress yy (tension positive) at t = 0.01 s")
+    plt.close(fig)
+    png = plot_history(result, ["kinetic_energy", "external_work"], tmp_path / "e.png")
+    assert Path(png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_history_plot_from_the_command_line(result, tmp_path, capsys):
+    png = tmp_path / "h.png"
+    assert main(["plot", str(result), "--history", "kinetic_energy,strain_energy",
+                 "-o", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert main(["plot", str(result), "--history", "kinetic_energy,dt"]) == 2
+    assert "mixes units" in capsys.readouterr().err
+    assert main(["plot", str(result), "--history", "nope"]) == 2
+    assert "no history series 'nope'" in capsys.readouterr().err

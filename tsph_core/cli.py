@@ -7,6 +7,7 @@
     tsph models [--check NAME]           list installed models, or check one
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
+    tsph plot OUT --history A,B          draw history series against time
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
     tsph export OUT [-o DIR]             ParaView time series (.vtu per snapshot, .pvd)
@@ -385,14 +386,20 @@ def cmd_schema(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plot import PlotError, plot_field, plot_probe
+    from .plot import PlotError, plot_field, plot_history, plot_probe
 
     path = Path(args.result)
     if not path.exists():
         raise InputError(f"{path}: no such file")
-    png = args.output or f"{path.with_suffix('')}_{args.var}.png"
+    if not (args.var or args.history):
+        raise InputError("plot: give --var NAME (a field, or with --probe a probe variable) "
+                         "or --history NAME[,NAME...]")
+    what = args.var or args.history.replace(",", "_")
+    png = args.output or f"{path.with_suffix('')}_{what}.png"
     try:
-        if args.probe:
+        if args.history:
+            plot_history(path, [n.strip() for n in args.history.split(",") if n.strip()], png)
+        elif args.probe:
             plot_probe(path, args.var, args.probe, png)
         else:
             plot_field(path, args.var, png, time=args.time, deformed=args.deformed,
@@ -473,7 +480,10 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_bands)
     p = sub.add_parser("plot", help="draw a particle field, or a probe's time history")
     p.add_argument("result")
-    p.add_argument("--var", required=True, help="variable name, e.g. stress_yy or ebar_vp")
+    p.add_argument("--var", help="variable name, e.g. stress_yy or ebar_vp")
+    p.add_argument("--history", metavar="NAME[,NAME...]",
+                   help="draw global series of the history group instead, e.g. "
+                        "kinetic_energy,strain_energy,external_work")
     p.add_argument("--time", type=float, help="snapshot nearest this time [s] (default: last)")
     p.add_argument("--deformed", type=float, metavar="SCALE",
                    help="draw on the deformed configuration, displacement x SCALE")

@@ -16,6 +16,40 @@ class PlotError(ValueError):
     pass
 
 
+#: SI prefixes for axis ticks and labels: a stress in kPa or MPa, not "-300000"
+_PREFIXES = [(1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m"), (1e-6, "\u00b5")]
+
+
+def label(da, scale: float = 1.0, prefix: str = "") -> str:
+    """``long_name [units]`` of a variable, with an SI prefix on the units."""
+    units = da.attrs.get("units", "")
+    units = "-" if units in ("", "1") and not prefix else f"{prefix}{units}"
+    return f"{da.attrs.get('long_name', da.name)} [{units}]"
+
+
+def si_scale(values, units: str) -> tuple[float, str]:
+    """``(scale, prefix)`` so that values / scale are between 1 and 1000; units
+    without dimension (``1``) and non-finite data keep a scale of 1."""
+    v = np.asarray(values, dtype=float)
+    peak = np.nanmax(np.abs(v)) if v.size and np.isfinite(v).any() else 0.0
+    if units in ("", "1") or peak == 0.0:
+        return 1.0, ""
+    for scale, prefix in _PREFIXES:
+        if peak >= scale:
+            return scale, prefix
+    return _PREFIXES[-1]
+
+
+def colour_map(values) -> tuple[str, dict]:
+    """A diverging map centred on zero for a field of both signs, viridis otherwise."""
+    v = np.asarray(values, dtype=float)
+    lo, hi = np.nanmin(v), np.nanmax(v)
+    if lo < 0 < hi:
+        m = max(-lo, hi)
+        return "RdBu_r", {"vmin": -m, "vmax": m}
+    return "viridis", {}
+
+
 def _fields(path) -> xr.Dataset:
     try:
         return xr.open_dataset(path, group="fields", engine="netcdf4")
@@ -62,15 +96,18 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
         tri = matplotlib.tri.Triangulation(ref_x, snap["y"].values if not mirror else
                                            np.concatenate([snap["y"].values[image], snap["y"].values]))
         tri = matplotlib.tri.Triangulation(x, y, tri.triangles)
-        art = ax.tripcolor(tri, c, shading="gouraud", cmap="viridis")
+        scale, prefix = si_scale(c, ds[var].attrs.get("units", ""))
+        cmap, limits = colour_map(c / scale)
+        art = ax.tripcolor(tri, c / scale, shading="gouraud", cmap=cmap, **limits)
         ax.set_aspect("equal")
         ax.set_ylabel("y [m]")
-        plt.colorbar(art, ax=ax, label=f"{var} [{ds[var].attrs.get('units', '')}]")
+        plt.colorbar(art, ax=ax, label=label(ds[var], scale, prefix))
     else:
-        ax.plot(x, c, ".-", ms=2)
-        ax.set_ylabel(f"{var} [{ds[var].attrs.get('units', '')}]")
+        scale, prefix = si_scale(c, ds[var].attrs.get("units", ""))
+        ax.plot(x, c / scale, ".-", ms=2)
+        ax.set_ylabel(label(ds[var], scale, prefix))
     ax.set_xlabel("x [m]")
-    title = f"{var} at t = {float(snap.time):.4g} s"
+    title = f"{ds[var].attrs.get('long_name', var)} at t = {float(snap.time):.4g} s"
     if deformed:
         title += f" (deformed, displacement x {deformed:g})"
     ax.set_title(title)
@@ -93,11 +130,39 @@ def plot_probe(path, var, probe, png):
     if var not in ds:
         raise PlotError(f"{path}: no probe variable {var!r}; variables are {sorted(ds.data_vars)}")
     series = ds[var].isel(probe=names.index(probe))
+    return _lines(ds, [series], f"{ds[var].attrs.get('long_name', var)} at probe {probe}", png)
+
+
+def plot_history(path, names, png):
+    """Time histories of the global series ``names`` (the history group)."""
+    try:
+        ds = xr.open_dataset(path, group="history", engine="netcdf4")
+    except OSError:
+        raise PlotError(f"{path}: has no history group") from None
+    missing = [n for n in names if n not in ds]
+    if missing:
+        raise PlotError(f"{path}: no history series {missing[0]!r}; series are "
+                        f"{sorted(ds.data_vars)}")
+    units = {ds[n].attrs.get("units", "") for n in names}
+    if len(units) > 1:
+        raise PlotError(f"{path}: --history {','.join(names)} mixes units {sorted(units)}; "
+                        "plot one kind at a time")
+    return _lines(ds, [ds[n] for n in names], ", ".join(names), png)
+
+
+def _lines(ds, series, title, png):
+    """Line plots against time with one SI-prefixed axis label."""
+    scale, prefix = si_scale(np.concatenate([s.values.ravel() for s in series]),
+                             series[0].attrs.get("units", ""))
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(ds["time"].values, series.values)
+    for s in series:
+        ax.plot(ds["time"].values, s.values / scale, label=s.attrs.get("long_name", s.name))
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"{var} [{ds[var].attrs.get('units', '')}]")
-    ax.set_title(f"{var} at probe {probe}")
+    ax.set_ylabel(label(series[0], scale, prefix) if len(series) == 1
+                  else f"[{prefix}{series[0].attrs.get('units', '')}]")
+    if len(series) > 1:
+        ax.legend(fontsize=8)
+    ax.set_title(title)
     fig.tight_layout()
     fig.savefig(png, dpi=150)
     plt.close(fig)
