@@ -1,6 +1,6 @@
 """The ``tsph`` command line.
 
-    tsph run CASE [-o OUT] [--set KEY=VALUE ...] [--quiet] [--force]
+    tsph run CASE [-o OUT] [--set KEY=VALUE ...] [--restart RESULT] [--quiet] [--force]
                                          run a case, write its netCDF result
     tsph check CASE [--set KEY=VALUE ...] [--force]
                                          validate a case and summarise it
@@ -157,6 +157,8 @@ def cmd_run(args) -> int:
 
     case = load(args.case, args.output, args.force, args.set)
     out = case.output.file
+    if args.restart and not Path(args.restart).is_file():
+        raise InputError(f"--restart {args.restart}: no such file")
     if Path(out).resolve() == Path(args.case).resolve():
         raise InputError(f"{args.case}: the output file {out} is the case file itself; "
                          "name another with -o or output.file")
@@ -172,7 +174,7 @@ def cmd_run(args) -> int:
     def progress(s):
         if stop:
             raise Interrupted(stop[0])
-        bar.update(1)
+        bar.update(s.step_count - bar.n)  # a restart starts at its snapshot's step
         if s.step_count % 20 == 0 or s.step_count == s.n_steps:
             bar.set_postfix_str(f"t = {s.time:.4g} s", refresh=False)
 
@@ -180,7 +182,12 @@ def cmd_run(args) -> int:
     t0 = _time.perf_counter()
     try:
         with _signals_stop(stop):
-            sim.run(out, callback=progress)
+            sim.run(out, callback=progress, restart=args.restart)
+    except ValueError as exc:
+        bar.close()
+        if not str(exc).startswith("--restart"):
+            raise
+        raise InputError(f"{args.case}: {exc}") from None
     except NumericalFailure as exc:
         bar.close()
         return _fail(EXIT_NUMERICAL, f"{args.case}: {exc}; results up to step "
@@ -439,6 +446,10 @@ def main(argv=None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--restart", metavar="RESULT",
+                   help="continue from the last snapshot of RESULT, a result (partial or "
+                        "not) of the same case; the output is what an uninterrupted run "
+                        "writes")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a case file and print a summary")
     p.add_argument("case")

@@ -337,6 +337,58 @@ class Recorder:
             for v in self.fields:
                 g[v.name][k, :] = v.value(s)
             g["time"][k] = s.time
+            self._write_restart(nc)
+
+    #: the arrays of the complete state, for a restart (Simulation.restart)
+    RESTART_ARRAYS = ("velocity", "stress", "state", "displacement", "strain")
+    #: its scalars
+    RESTART_SCALARS = ("time", "step_count", "external_work", "vp_dissipation", "power",
+                       "active_fraction")
+
+    def _write_restart(self, nc) -> None:
+        """The complete state at this snapshot in the group ``restart``,
+        overwritten at each snapshot; its ``step_count`` attribute is written
+        last and marks the group complete."""
+        s = self.sim
+        arrays = {"velocity": s.real.velocity, "stress": s.real.stress, "state": s.real.state,
+                  "displacement": s.displacement, "strain": s.strain}
+        if "restart" not in nc.groups:
+            g = nc.createGroup("restart")
+            g.description = ("the complete state at the last snapshot, from which tsph run "
+                             "--restart continues")
+            g.createDimension("particle", s.real.n)
+            for name, a in arrays.items():
+                g.createDimension(f"{name}_component", a.shape[1])
+                g.createVariable(name, "f8", ("particle", f"{name}_component"))
+        g = nc["restart"]
+        if "step_count" in g.ncattrs():
+            g.delncattr("step_count")  # incomplete until the end of this write
+        for name, a in arrays.items():
+            if a.shape[1]:
+                g[name][:, :] = a
+        g.time = s.time
+        g.external_work = s.external_work
+        g.vp_dissipation = s.vp_dissipation
+        g.power = s._power
+        g.active_fraction = s.active_fraction
+        g.step_count = s.step_count
+
+    @_writes
+    def copy_records(self, path, until: float) -> None:
+        """Append the records of the result ``path`` up to time ``until`` (a
+        restart's first records), in the groups this recorder writes."""
+        with open_result(path) as tree, self._append() as nc:
+            for group in ("fields", "probes", "history"):
+                if group not in tree.children or group not in nc.groups:
+                    continue
+                ds = tree[group].ds
+                ds = ds.isel(time=np.flatnonzero(ds["time"].values <= until + 1e-12)).load()
+                g = nc[group]
+                m = ds.sizes["time"]
+                for name in g.variables:
+                    if name in ds.data_vars and "time" in g[name].dimensions:
+                        g[name][:m, ...] = ds[name].values
+                g["time"][:m] = ds["time"].values
 
     def sample_probes(self) -> None:
         s = self.sim

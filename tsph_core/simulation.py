@@ -263,7 +263,49 @@ class Simulation:
                 "history": count(out.history_interval) if out.history else 0,
                 "probes": count(out.probe_interval) if out.probes else 0}
 
-    def run(self, path=None, callback=None):
+    def restart(self, path) -> float:
+        """Restore the complete state of the last snapshot of the result ``path``
+        (its ``restart`` group: fields, model state, displacement, strain,
+        time, step count and the energy accounts), so that the run continues
+        exactly as the run that wrote it; returns the time.  A result of
+        another case (any key but output.file differs), or one without a
+        complete restart group, is a ``ValueError``."""
+        import json
+
+        import netCDF4
+
+        from .recorder import Recorder
+
+        try:
+            nc = netCDF4.Dataset(path)
+        except OSError as exc:
+            raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
+        with nc:
+            if "restart" not in nc.groups or "step_count" not in nc["restart"].ncattrs():
+                raise ValueError(f"--restart {path}: holds no complete snapshot to restart from")
+            theirs, ours = json.loads(nc.getncattr("case")), json.loads(self.case.model_dump_json())
+            for c in (theirs, ours):
+                c.get("output", {}).pop("file", None)
+            if theirs != ours:
+                keys = _differing(theirs, ours)
+                raise ValueError(f"--restart {path}: it is the result of another case "
+                                 f"({', '.join(keys[:5])} differ)")
+            g = nc["restart"]
+            arrays = {"velocity": self.real.velocity, "stress": self.real.stress,
+                      "state": self.real.state, "displacement": self.displacement,
+                      "strain": self.strain}
+            for name in Recorder.RESTART_ARRAYS:
+                if arrays[name].shape[1]:
+                    arrays[name][:] = g[name][:]
+            self.time = float(g.time)
+            self.step_count = int(g.step_count)
+            self.external_work = float(g.external_work)
+            self.vp_dissipation = float(g.vp_dissipation)
+            self._power = float(g.power)
+            self.active_fraction = float(g.active_fraction)
+        return self.time
+
+    def run(self, path=None, callback=None, restart=None):
         """Step to ``time.end``, recording to ``path`` (default ``output.file``).
 
         Returns the results as an ``xarray.DataTree``.  The run writes to
@@ -272,7 +314,12 @@ class Simulation:
         a write error (:class:`~tsph_core.recorder.OutputError`) or an
         interruption (``KeyboardInterrupt``, :class:`Interrupted`) the partial
         file keeps everything recorded so far, with ``status`` "failed" or
-        "interrupted", and ``path`` is left as it was."""
+        "interrupted", and ``path`` is left as it was.
+
+        ``restart`` names a result of the same case (a partial one, say):
+        the run continues from its last snapshot (:meth:`restart`), with its
+        records up to then copied first, and gives the file an uninterrupted
+        run would."""
         out = self.case.output
         path = Path(path or out.file or "tsph.nc")
         probes = None
@@ -280,12 +327,21 @@ class Simulation:
             probes = scene_mod.probe_operator(self.scene, [p.at for p in out.probes])
         with claim(path) as partial:
             check_space(partial, estimate_size(self, self.records()))
+            if restart is not None:
+                restart = Path(restart)
+                if restart.resolve() == partial.resolve():  # it is about to be rewritten
+                    saved = partial.with_name(f".{partial.name}.restart")
+                    os.replace(restart, saved)
+                    restart = saved
+                self.restart(restart)
             rec = Recorder(partial, self, probes, [p.name for p in out.probes])
-            self._record(rec, probes is not None, callback)
+            if restart is not None:
+                rec.copy_records(restart, self.time)
+            self._record(rec, probes is not None, callback, resumed=restart is not None)
             os.replace(partial, path)
         return open_result(path)
 
-    def _record(self, rec, probes, callback) -> None:
+    def _record(self, rec, probes, callback, resumed=False) -> None:
         out = self.case.output
         field_every = out.field_interval or self.case.time.end / 10
         probe_every = out.probe_interval or 0.0
@@ -302,9 +358,14 @@ class Simulation:
 
         status = "failed"
         try:
-            sample(force=True)
-            rec.snapshot()
-            due("field", field_every, 0.0, True)
+            if resumed:  # the samples of the snapshot's step are in the copied records
+                for name, every in (("probe", probe_every), ("history", history_every),
+                                    ("field", field_every)):
+                    due(name, every, self.time, True)
+            else:
+                sample(force=True)
+                rec.snapshot()
+                due("field", field_every, 0.0, True)
             while self.step_count < self.n_steps:
                 self.step(1)
                 last = self.step_count == self.n_steps
@@ -325,3 +386,13 @@ class Simulation:
             except OutputError:
                 if status == "completed":
                     raise
+
+
+def _differing(a, b, prefix="") -> list[str]:
+    """Dotted keys at which two case dicts differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _differing(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+        return out
+    return [] if a == b else [prefix or "the case"]
