@@ -182,7 +182,7 @@ def cmd_run(args) -> int:
     t0 = _time.perf_counter()
     try:
         with _signals_stop(stop):
-            sim.run(out, callback=progress, restart=args.restart)
+            sim.run(out, callback=progress, restart=args.restart).close()
     except ValueError as exc:
         bar.close()
         if not str(exc).startswith("--restart"):
