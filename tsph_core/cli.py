@@ -316,6 +316,29 @@ def cmd_point(args) -> int:
     from .point import material_point
 
     params = {}
+    model = args.model
+    if args.case:  # the model and its parameters from a case file's [material]
+        case = load(args.case)
+        model = case.material.model
+        params = case.parameters.model_dump(by_alias=True)
+    if not model:
+        raise InputError("point: name a MODEL or give --case FILE")
+    initial = list(args.initial_stress) if args.initial_stress else None
+    hold = []
+    for item in args.stress:
+        key, sep, value = item.partition("=")
+        try:
+            hold.append(key.strip())
+            value = float(value)
+        except ValueError:
+            raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]") from None
+        if not sep:
+            raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]")
+        names = ["xx"] if len(args.strain_rate) == 1 else ["xx", "yy", "xy"]
+        if key.strip() not in names:
+            raise InputError(f"--stress {item!r}: components are {names}")
+        initial = initial or [0.0] * len(names)
+        initial[names.index(key.strip())] = value
     for item in args.param:
         key, sep, value = item.partition("=")
         if not sep:
@@ -325,8 +348,8 @@ def cmd_point(args) -> int:
         except ValueError:
             raise InputError(f"--param {key}: {value!r} is not a number") from None
     try:
-        ds = material_point(args.model, params, args.strain_rate, args.t_end, args.steps,
-                            initial_stress=args.initial_stress)
+        ds = material_point(model, params, args.strain_rate, args.t_end, args.steps,
+                            initial_stress=initial, hold=tuple(hold))
     except registry.ModelError as exc:
         raise InputError(str(exc)) from None
     except ValidationError as exc:
@@ -462,7 +485,12 @@ def main(argv=None) -> int:
                    help="check one model against the model contract (exit 2 if it fails)")
     p.set_defaults(func=cmd_models)
     p = sub.add_parser("point", help="material-point driver: one particle, constant strain rate")
-    p.add_argument("model", help="model name or module:Class")
+    p.add_argument("model", nargs="?", help="model name or module:Class (or --case)")
+    p.add_argument("--case", metavar="FILE",
+                   help="take the model and its parameters from a case file's [material]")
+    p.add_argument("--stress", action="append", default=[], metavar="COMPONENT=VALUE",
+                   help="impose a stress component [Pa] instead of its strain rate (mixed "
+                        "control; repeat), e.g. --stress yy=0 --stress xy=0")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a model parameter (repeat)")
     p.add_argument("--strain-rate", nargs="+", type=float, required=True,

@@ -37,7 +37,7 @@ MAX_STEPS = 200_000
 def material_point(model, parameters, strain_rate, t_end, steps=1000,
                    initial_stress=None, initial_state=None,
                    substep_limit=source.SUBSTEP_LIMIT, rtol=None,
-                   backend="compiled") -> xr.Dataset:
+                   backend="compiled", hold=()) -> xr.Dataset:
     """Integrate one material point to ``t_end`` in ``steps`` equal steps.
 
     ``model`` is a model class or its registered name; ``parameters`` a dict
@@ -54,6 +54,13 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     the source is integrated implicitly,
     :func:`tsph_core.source.adaptive_implicit`).
 
+    ``hold`` names stress components (``"xx"``, ``"yy"``, ``"xy"``) that are
+    imposed instead of their strain rate (mixed control): they keep their
+    initial value, and their strain follows.  The point then relaxes and is
+    driven with the Schur complement of the stiffness over the held
+    components (:func:`tsph_core.integrator.held_stiffness`); holding
+    ``yy`` and ``xy`` of a plane-stress point gives uniaxial stress.
+
     Returns a Dataset over ``time`` with ``stress_*`` [Pa], every state
     variable, and ``substeps`` (the number of source substeps, or ROS3P
     steps, per step).
@@ -68,6 +75,16 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     dim = 1 if rate.size == 1 else 2
     ns = rate.size
     elastic = elastic_matrix(prm.E, prm.nu, dim)
+    components = list(STRESS_COMPONENTS[dim])
+    unknown = [c for c in hold if c not in components]
+    if unknown:
+        raise ValueError(f"hold: no stress component {unknown[0]!r}; components are {components}")
+    if len(set(hold)) == ns:
+        raise ValueError("hold: at least one component must be strain-driven")
+    if hold:  # mixed control: the stiffness with the held components' strain free
+        from .integrator import held_stiffness
+
+        elastic = held_stiffness(elastic, np.isin(components, list(hold)))
     stress = np.zeros((1, ns)) if initial_stress is None else \
         np.atleast_1d(np.asarray(initial_stress, dtype=float)).reshape(1, ns)
     names = [sv.name for sv in cls.state]
@@ -92,7 +109,8 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
         data[sv.name] = ("time", out_q[:, j], {"units": sv.units, "long_name": sv.long_name})
     data["substeps"] = ("time", sub, {"units": "1", "long_name": "source substeps in the step"})
     return xr.Dataset(data, coords={"time": ("time", t, {"units": "s"})},
-                      attrs={"model": cls.name, "strain_rate": rate[0].tolist(),
+                      attrs={"model": cls.name, "parameters": prm.model_dump_json(by_alias=True),
+                             "strain_rate": rate[0].tolist(), "held": ",".join(hold),
                              "backend": used})
 
 
