@@ -5,7 +5,10 @@ Runs (or reuses, from --results DIR) the half sample at 21 x 41, 41 x 81 and
 the full sample; prints the band table of each and writes
 benchmarks/results/paper.json and the figures of docs/paper.md.
 
-    python benchmarks/paper.py [--results DIR] [--max-n 81]
+    python benchmarks/paper.py [--results DIR] [--max-n 81] [--figures]
+
+``--figures``: only the full sample at 41 x 81 and the half at 21 x 41, and
+the three figures of docs/paper.md redrawn from them.
 """
 from __future__ import annotations
 
@@ -40,11 +43,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "paper"))
     ap.add_argument("--max-n", type=int, default=81)
+    ap.add_argument("--figures", action="store_true",
+                    help="only the two runs behind docs/figures, and redraw those figures "
+                         "(benchmarks/results/paper.json is left as it is)")
     a = ap.parse_args()
     out = Path(a.results)
     out.mkdir(parents=True, exist_ok=True)
     runs = [("full", 41, 20.0)] + [("half", n, g) for g in (20.0, 2.0) for n in (21, 41, 81)
                                    if n <= a.max_n]
+    if a.figures:
+        runs = [("full", 41, 20.0), ("half", 21, 20.0)]
     rows = []
     for name, n, gamma in runs:
         path = out / f"soil_{name}_{n}_g{gamma:g}.nc"
@@ -63,7 +71,8 @@ def main():
         rows.append({"case": name, "nx": n, "gamma": gamma, "spacing": spacing, "wall_s": wall,
                      "energy_balance": balance, "bands": [asdict(b) for b in bands],
                      "particles": int(tree["fields"].sizes["particle"])})
-    (ROOT / "benchmarks" / "results" / "paper.json").write_text(json.dumps(rows, indent=1))
+    if not a.figures:
+        (ROOT / "benchmarks" / "results" / "paper.json").write_text(json.dumps(rows, indent=1))
     figs = ROOT / "docs" / "figures"
     figs.mkdir(exist_ok=True)
     plot_field(out / "soil_full_41_g20.nc", "ebar_vp", figs / "soil_full_ebar_vp.png")

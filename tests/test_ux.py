@@ -131,3 +131,20 @@ def test_history_plot_from_the_command_line(result, tmp_path, capsys):
     assert "mixes units" in capsys.readouterr().err
     assert main(["plot", str(result), "--history", "nope"]) == 2
     assert "no history series 'nope'" in capsys.readouterr().err
+
+
+def test_every_option_has_help_and_the_help_has_no_markup(capsys):
+    import argparse
+
+    from tsph_core.cli import build_parser
+
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {a.dest}" for name, sub in [("tsph", parser), *subparsers.choices.items()]
+               for a in sub._actions
+               if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction))
+               and not a.help]
+    assert not missing, missing
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "``" not in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""The ``tsph`` command line.
+"""The tsph command line.
 
     tsph run CASE [-o OUT] [--set KEY=VALUE ...] [--restart RESULT] [--quiet] [--force]
                                          run a case, write its netCDF result
@@ -16,7 +16,7 @@ Exit status: 0 success; 2 invalid input (a model that breaks the model
 contract included) or an output that cannot be written; 3 numerical
 failure; 130 and 143 a run stopped by SIGINT and SIGTERM.  A run that does
 not complete leaves its records in NAME.partial.nc and never replaces an
-earlier NAME.nc.  ``tsph --debug ...`` also prints the traceback behind an
+earlier NAME.nc.  tsph --debug ... also prints the traceback behind an
 error.
 """
 from __future__ import annotations
@@ -454,17 +454,19 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"tsph: warning: {message}", file=sys.stderr)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The ``tsph`` argument parser, every option with its help text."""
     parser = argparse.ArgumentParser(prog="tsph", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true",
                         help="show tracebacks behind errors (a plugin's code included)")
     from . import __version__
 
-    parser.add_argument("--version", action="version", version=f"tsph {__version__}")
+    parser.add_argument("--version", action="version", version=f"tsph {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a case file and write its netCDF result")
-    p.add_argument("case")
+    p.add_argument("case", help="the case file (TOML, or .json)")
     p.add_argument("-o", "--output", help="result file (default: output.file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
@@ -475,7 +477,7 @@ def main(argv=None) -> int:
                         "writes")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check", help="validate a case file and print a summary")
-    p.add_argument("case")
+    p.add_argument("case", help="the case file (TOML, or .json)")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.set_defaults(func=cmd_check)
@@ -496,7 +498,7 @@ def main(argv=None) -> int:
     p.add_argument("--strain-rate", nargs="+", type=float, required=True,
                    help="eps_dot (1D) or eps_xx eps_yy gamma_xy (plane stress) [1/s]")
     p.add_argument("--t-end", type=float, required=True, help="end time [s]")
-    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--steps", type=int, default=1000, help="equal output steps to t-end")
     p.add_argument("--initial-stress", nargs="+", type=float, help="[Pa]")
     p.add_argument("-o", "--output", help="write the series as netCDF")
     p.set_defaults(func=cmd_point)
@@ -504,21 +506,21 @@ def main(argv=None) -> int:
     p.add_argument("--markdown", action="store_true", help="print docs/case-file.md instead")
     p.set_defaults(func=cmd_schema)
     p = sub.add_parser("export", help="write a result's snapshots for ParaView (.vtu + .pvd)")
-    p.add_argument("result")
+    p.add_argument("result", help="a result file (netCDF4)")
     p.add_argument("--format", choices=["vtu"], default="vtu",
                    help="VTK XML unstructured grids with a .pvd time collection")
     p.add_argument("-o", "--output", metavar="DIR", help="directory (default: beside the result)")
     p.set_defaults(func=cmd_export)
     p = sub.add_parser("bands", help="find shear bands in a result's final field")
-    p.add_argument("result")
-    p.add_argument("--var", default="ebar_vp")
+    p.add_argument("result", help="a 2D result file (netCDF4)")
+    p.add_argument("--var", default="ebar_vp", help="the field whose ridges are the bands")
     p.add_argument("--time", type=float, help="snapshot nearest this time [s] (default: last)")
     p.add_argument("--threshold", type=float, default=0.5,
                    help="ridge threshold, fraction of the field's 99th percentile")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the bands as JSON")
     p.set_defaults(func=cmd_bands)
     p = sub.add_parser("plot", help="draw a particle field, or a probe's time history")
-    p.add_argument("result")
+    p.add_argument("result", help="a result file (netCDF4)")
     p.add_argument("--var", help="variable name, e.g. stress_yy or ebar_vp")
     p.add_argument("--history", metavar="NAME[,NAME...]",
                    help="draw global series of the history group instead, e.g. "
@@ -530,7 +532,11 @@ def main(argv=None) -> int:
     p.add_argument("--probe", help="plot this probe's time history instead")
     p.add_argument("-o", "--output", help="PNG file")
     p.set_defaults(func=cmd_plot)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     global DEBUG
     DEBUG = args.debug
     import warnings
