@@ -9,14 +9,16 @@ import pytest
 import tsph_core as tsph
 from tsph_core.cli import main
 
+import reference_models as ref
 from test_models import CC, VM
 
 ROOT = Path(__file__).parents[1]
 
 
-@pytest.mark.parametrize("name, prm, rate", [("perzyna_von_mises", VM, 0.4),
-                                              ("perzyna_cam_clay", CC, -0.6)])
-def test_plane_stress_with_yy_and_xy_imposed_is_the_1d_model(name, prm, rate):
+@pytest.mark.parametrize("name, flow, prm, rate", [
+    ("perzyna_von_mises", ref.von_mises_flow, VM, 0.4),
+    ("perzyna_cam_clay", ref.cam_clay_flow, CC, -0.6)])
+def test_plane_stress_with_yy_and_xy_imposed_is_the_1d_model(name, flow, prm, rate):
     # at the default tolerance (1e-8) the two integrations, of three stress
     # components and of one, differ by 1.3e-6 in the step that enters yield
     # (von Mises); at 1e-10 both are converged
@@ -34,6 +36,11 @@ def test_plane_stress_with_yy_and_xy_imposed_is_the_1d_model(name, prm, rate):
         a, b = mixed[v].values, uniaxial[v].values
         assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max(), v
     assert mixed.attrs["held"] == "yy,xy" and '"gamma"' in mixed.attrs["parameters"]
+    # and both are the independent Radau solution of the uniaxial-stress ODE
+    q0 = np.array([sv.initial_value(tsph.registry.load(name).Parameters(**prm))
+                   for sv in tsph.registry.load(name).state])
+    s_ref, _ = ref.reference(flow, prm, rate, 0.05, 0.0, q0, mixed["time"].values)
+    assert np.abs(mixed["stress_xx"].values - s_ref[:, 0]).max() <= 1e-6 * np.abs(s1).max()
 
 
 def test_point_from_a_case_file_with_an_imposed_stress(tmp_path, capsys):
