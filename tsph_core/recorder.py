@@ -47,9 +47,7 @@ except ImportError:  # not POSIX: the lock falls back to an exclusive create
 # set before the HDF5 library is loaded.
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
-import netCDF4  # noqa: E402
 import numpy as np  # noqa: E402
-import xarray as xr  # noqa: E402
 
 from .errors import OutputBusy, OutputError  # noqa: E402, F401 (re-exported)
 from .model import STRESS_COMPONENTS  # noqa: E402
@@ -254,6 +252,8 @@ class Recorder:
         self._rows = {"probes": [], "history": []}
         dim = sim.scene.dim
         version = getattr(sim.model, "version", "unknown")
+        import xarray as xr  # here, not at import: tsph check does without it
+
         from . import __version__
 
         root = xr.Dataset(attrs={
@@ -310,6 +310,8 @@ class Recorder:
     def _append(self):
         """The file opened for appending; retried for a few seconds if another
         process holds it (a reader that does use HDF5 locking)."""
+        import netCDF4
+
         for attempt in range(50):
             try:
                 nc = netCDF4.Dataset(self.path, "a")
@@ -429,12 +431,14 @@ class Recorder:
             nc.status = status
 
 
-def open_result(path) -> xr.DataTree:
+def open_result(path) -> "xr.DataTree":
     """Open a result file as an ``xarray.DataTree`` (groups fields, probes, history).
 
     Records without a valid time are left out: the recorder writes a
     record's time after its data, so these are the records whose write a
     kill interrupted."""
+    import xarray as xr
+
     tree = xr.open_datatree(path, engine="netcdf4")
     for name in ("fields", "probes", "history"):
         if name not in tree.children or "time" not in tree[name].ds.dims:

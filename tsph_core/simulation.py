@@ -16,7 +16,7 @@ from .case import Case
 from .loads import build_load
 from .integrator import StepOptions, TaylorIntegrator
 from .model import STRESS_COMPONENTS, elastic_matrix, wave_speed
-from .recorder import OutputError, Recorder, check_space, claim, estimate_size, open_result
+from .errors import OutputError
 
 
 class NumericalFailure(RuntimeError):
@@ -320,6 +320,10 @@ class Simulation:
         the run continues from its last snapshot (:meth:`restart`), with its
         records up to then copied first, and gives the file an uninterrupted
         run would."""
+        # the recorder (xarray, netCDF4) is imported when a run records, so
+        # that tsph check and an unrecorded advance() do without it
+        from .recorder import Recorder, check_space, claim, estimate_size, open_result
+
         out = self.case.output
         path = Path(path or out.file or "tsph.nc")
         probes = None
