@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import pytest
 
@@ -307,10 +308,14 @@ LONG = edit(ELASTIC, "end = 0.2 ", "end = 50.0 ", "field_interval = 0.02", "fiel
 
 
 def _snapshots(path):
+    """Complete snapshots in a file being written, read with netCDF4 and
+    closed at once (xarray's file cache would keep a handle opened while the
+    writer was mid-block, and a later read through it fail)."""
     try:
-        with tsph.open_result(path) as tree:
-            return tree["fields"].ds.sizes["time"]
-    except Exception:  # not created yet, or being written
+        with netCDF4.Dataset(path) as nc:
+            t = np.ma.filled(nc["fields"]["time"][:], np.nan)
+            return int(np.sum(np.isfinite(t) & (np.abs(t) < 1e30)))
+    except (OSError, IndexError, KeyError, RuntimeError):  # not created yet, or mid-write
         return 0
 
 
