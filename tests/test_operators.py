@@ -55,3 +55,29 @@ def test_singular_support_is_reported():
     x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # collinear sources
     with pytest.raises(ValueError, match="singular at target 0"):
         build_operator(np.array([[1.0, 0.0]]), x, np.ones(3), 1.0)
+
+
+@pytest.mark.parametrize("which", ["rectangle", "bar", "wide kernel", "scattered"])
+def test_neighbour_search_equals_a_kd_tree(which):
+    """operators.neighbours (a cell list) finds exactly the neighbours of
+    scipy's cKDTree.query_ball_point, rows sorted, real to virtual and back."""
+    from scipy.spatial import cKDTree
+
+    from tsph_core import scene as scene_mod
+    from tsph_core.operators import neighbours
+
+    if which == "scattered":
+        rng = np.random.default_rng(3)
+        sets = [(rng.uniform(0, 1, (400, 2)), rng.uniform(-0.1, 1.1, (700, 2)), 0.07)]
+    else:
+        sc = {"rectangle": lambda: scene_mod.rectangle(1.0, 2.0, 21, 41, 1.0),
+              "bar": lambda: scene_mod.bar(1.0, 101, 1.0),
+              "wide kernel": lambda: scene_mod.rectangle(0.5, 1.0, 11, 21, 1.5)}[which]()
+        r = 2 * sc.h * (1 - 1e-12)
+        sets = [(sc.virtual.x, sc.real.x, r), (sc.real.x, sc.virtual.x, r)]
+    for targets, sources, r in sets:
+        indptr, indices = neighbours(targets, sources, r)
+        found = cKDTree(sources).query_ball_point(targets, r=r)
+        assert indptr.tolist() == np.cumsum([0] + [len(f) for f in found]).tolist()
+        assert indices.tolist() == [j for f in found for j in sorted(f)]
+        assert indptr[-1] > 0

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numba import prange, types
 
-from . import hourglass, pointwise, source
+from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, OK, TOO_MANY_STEPS, _scratch,
@@ -431,8 +431,7 @@ class CompiledIntegrator:
                              "backend = \"reference\"")
         self.scene, self.elastic, self.density, self.boundary = scene, elastic, density, boundary
         self.model, self.parameters = model, parameters
-        #: the boundary-mode projector, for the spurious-energy diagnostic only
-        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume, stiffness=False)
+        self._hourglass = None
         self.dim = dim = scene.dim
         nr, nv, ns = scene.real.n, scene.virtual.n, elastic.shape[0]
         nc = dim + ns
@@ -465,6 +464,18 @@ class CompiledIntegrator:
             #: prescribed non-zero tractions: the held pattern can change in time
             self._loaded = any(not is_free(tc) for tc in boundary.traction)
             self._stiffs, self._stiff_id = self._held_stiffnesses(0.0)
+
+    @property
+    def hourglass(self):
+        """The boundary-mode projector, for the spurious-energy diagnostic only:
+        built (with scipy.sparse) the first time it is asked for, so that a
+        check or a run that records no history does without it."""
+        if self._hourglass is None:
+            from . import hourglass
+
+            self._hourglass = hourglass.build(self.scene.rv, self.scene.vr,
+                                              self.scene.real.volume, stiffness=False)
+        return self._hourglass
 
     # -- set-up ----------------------------------------------------------------
     def _flatten_closures(self, empty=False):

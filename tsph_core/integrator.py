@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import hourglass, source
+from . import source
 from .boundary import BoundaryConditions
 from .operators import csr_max
 from .scene import Scene
@@ -130,6 +130,8 @@ class TaylorIntegrator:
         self._held: dict[bytes, np.ndarray] = {}
         #: P-wave speed [m/s], the scale of the hourglass stiffness
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
+        from . import hourglass  # scipy.sparse: imported by the backends that build it
+
         self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume,
                                          stiffness=bool(self.numerics.hourglass))
 

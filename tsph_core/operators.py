@@ -24,11 +24,11 @@ applied by the Numba kernels at the bottom of this module.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .kernel import SUPPORT, cubic_spline
 
@@ -73,6 +73,47 @@ class Operator:
         return csr_gradient(self.indptr, self.indices, self.grad, f)
 
 
+def neighbours(targets: np.ndarray, sources: np.ndarray, r: float):
+    """For each target, the sources at distance <= r, as CSR ``(indptr,
+    indices)`` with each row's indices increasing.
+
+    A cell list: the sources are binned in cells of side r, and each target
+    looks in the 3^dim cells around its own (numpy, vectorised; the result
+    equals scipy's ``cKDTree.query_ball_point`` with sorted rows, which
+    tests/test_operators.py checks)."""
+    n, dim = targets.shape
+    lo = np.minimum(sources.min(axis=0), targets.min(axis=0))
+    cs = np.floor((sources - lo) / r).astype(np.int64)
+    ct = np.floor((targets - lo) / r).astype(np.int64)
+    span = np.maximum(cs.max(axis=0), ct.max(axis=0)) + 3  # room for the offsets -1, +1
+
+    def key(cells):
+        k = np.zeros(cells.shape[0], dtype=np.int64)
+        for d in range(dim):
+            k = k * span[d] + (cells[:, d] + 1)
+        return k
+
+    skeys = key(cs)
+    order = np.argsort(skeys, kind="stable")
+    skeys = skeys[order]
+    pairs_t, pairs_s = [], []
+    for offset in itertools.product((-1, 0, 1), repeat=dim):
+        k = key(ct + np.asarray(offset))
+        start = np.searchsorted(skeys, k, "left")
+        count = np.searchsorted(skeys, k, "right") - start
+        total = int(count.sum())
+        first = np.repeat(start - (np.cumsum(count) - count), count)
+        pairs_t.append(np.repeat(np.arange(n), count))
+        pairs_s.append(order[first + np.arange(total)])
+    t, s = np.concatenate(pairs_t), np.concatenate(pairs_s)
+    near = np.sum((sources[s] - targets[t]) ** 2, axis=1) <= r * r
+    t, s = t[near], s[near]
+    o = np.lexsort((s, t))
+    t, s = t[o], s[o]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(t, minlength=n))]).astype(np.int64)
+    return indptr, s.astype(np.int64)
+
+
 def build_operator(
     targets: np.ndarray,
     sources: np.ndarray,
@@ -87,15 +128,10 @@ def build_operator(
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
     sources = np.atleast_2d(np.asarray(sources, dtype=float))
     dim = targets.shape[1]
-    tree = cKDTree(sources)
-    # A hair over 2h so that neighbours exactly at the support edge (W = 0)
-    # are dropped by the kernel, not by round-off in the tree search.
-    neighbours = tree.query_ball_point(targets, r=SUPPORT * h * (1.0 - 1e-12))
-    counts = np.fromiter((len(nb) for nb in neighbours), dtype=np.int64, count=len(targets))
-    indptr = np.concatenate([[0], np.cumsum(counts)])
-    indices = np.fromiter(
-        (j for nb in neighbours for j in sorted(nb)), dtype=np.int64, count=indptr[-1]
-    )
+    # A hair under 2h so that neighbours exactly at the support edge (W = 0)
+    # are dropped by the search, not left to round-off in the kernel.
+    indptr, indices = neighbours(targets, sources, SUPPORT * h * (1.0 - 1e-12))
+    counts = np.diff(indptr)
     rows = np.repeat(np.arange(len(targets)), counts)
     rel = (sources[indices] - targets[rows]) / h  # (nnz, dim)
     w = volumes[indices] * cubic_spline(np.linalg.norm(rel, axis=1), h, dim)
