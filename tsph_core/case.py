@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+import types
 import warnings
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -323,10 +324,13 @@ class Case(_Strict):
         """``(n_steps, dt)``: the uniform step, at most the requested one
         (``time.dt``, or ``time.cfl * spacing / wave speed``), that reaches
         ``time.end`` exactly in ``n_steps`` steps."""
+        n = max(1, math.ceil(self.time.end / self.requested_dt() - 1e-9))
+        return n, self.time.end / n
+
+    def requested_dt(self) -> float:
+        """``time.dt``, or ``time.cfl * spacing / wave speed`` [s]."""
         t = self.time
-        dt = t.dt if t.dt is not None else t.cfl * self.spacing() / self.wave_speed()
-        n = max(1, math.ceil(t.end / dt - 1e-9))
-        return n, t.end / n
+        return t.dt if t.dt is not None else t.cfl * self.spacing() / self.wave_speed()
 
     def _check_time(self, force: bool) -> None:
         """The Courant number and h_factor within the stable map, the step
@@ -335,7 +339,7 @@ class Case(_Strict):
         if not math.isfinite(c):
             raise ValueError("material: the wave speed sqrt(E / (rho (1 - nu^2))) is not a "
                              "finite number")
-        dt = t.dt if t.dt is not None else t.cfl * d / c
+        dt = self.requested_dt()
         n = t.end / dt
         if not n <= t.max_steps:
             raise ValueError(
@@ -422,7 +426,7 @@ def _model_at(cls, node):
     origin = typing.get_origin(cls)
     if origin is Annotated:
         return _model_at(typing.get_args(cls)[0], node)
-    if origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+    if origin in (Union, types.UnionType):
         models = [m for m in (_model_at(a, node) for a in typing.get_args(cls)) if m]
         kind = node.get("kind") if isinstance(node, dict) else None
         for m in models:

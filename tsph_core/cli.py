@@ -313,6 +313,7 @@ def cmd_models(args) -> int:
 
 def cmd_point(args) -> int:
     from . import registry, source
+    from .model import STRESS_COMPONENTS
     from .point import material_point
 
     params = {}
@@ -334,7 +335,7 @@ def cmd_point(args) -> int:
             raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]") from None
         if not sep:
             raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]")
-        names = ["xx"] if len(args.strain_rate) == 1 else ["xx", "yy", "xy"]
+        names = list(STRESS_COMPONENTS[1 if len(args.strain_rate) == 1 else 2])
         if key.strip() not in names:
             raise InputError(f"--stress {item!r}: components are {names}")
         initial = initial or [0.0] * len(names)

@@ -587,24 +587,29 @@ class CompiledIntegrator:
             j = int(bad[0])
             lo, hi = rv_ptr[j], rv_ptr[j + 1]
             heaviest = int(rv_idx[lo + np.argmax(np.abs(rv_w[lo:hi]))])
-            reason = pointwise.failure(self._vstatus[j], pointwise.MAX_STEPS)
-            raise source.SourceIntegrationError(np.array([heaviest]),
-                                                f"{reason} (model {self.model.name})")
+            self._raise_failed(self._vstatus, np.array([heaviest]))
         gradients(vr_ptr, vr_idx, vr_g, *self._closure, self._slots_half.values(t + 0.5 * dt),
                   uh, g2)
         advance(D, inv_rho, dt, g2, u, self.strain_rate)
         n = integrate(kernel, self._prm, self._stiffs, self._stiff_id, D, self.compliance,
                    self.scene.real.volume, stress, state, self.strain_rate, dt, pointwise.RTOL,
                    u, self.dim, self._work, self._status)
-        bad = np.flatnonzero(self._status)
-        if bad.size:
-            reason = pointwise.failure(self._status[bad[0]], pointwise.MAX_STEPS)
-            raise source.SourceIntegrationError(bad, f"{reason} (model {self.model.name})")
+        self._raise_failed(self._status)
         finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity, stress,
                displacement, strain, self.strain_rate, u, a, b, d)
         self.active_fraction = n / stress.shape[0]
         self.dissipated = float(self._work.sum())
+
+    def _raise_failed(self, status, rows=None):
+        """A :class:`~tsph_core.source.SourceIntegrationError` for the first
+        failed ``status`` (of :mod:`tsph_core.pointwise`), naming ``rows``
+        (default: the particles that failed); nothing if none did."""
+        bad = np.flatnonzero(status)
+        if bad.size:
+            reason = pointwise.failure(status[bad[0]], pointwise.MAX_STEPS)
+            raise source.SourceIntegrationError(bad if rows is None else rows,
+                                                f"{reason} (model {self.model.name})")
 
     def _relax(self, t, stress, state, tau):
         if self._loaded:
@@ -615,10 +620,7 @@ class CompiledIntegrator:
                             self.compliance, self.scene.real.volume, stress, state, tau,
                             pointwise.RTOL, self._work, self._status)
         self.active_fraction = n / stress.shape[0]
-        bad = np.flatnonzero(self._status)
-        if bad.size:
-            reason = pointwise.failure(self._status[bad[0]], pointwise.MAX_STEPS)
-            raise source.SourceIntegrationError(bad, f"{reason} (model {self.model.name})")
+        self._raise_failed(self._status)
         return float(self._work.sum())
 
     def _relax_numpy(self, t, stress, state, tau):

@@ -78,9 +78,11 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     components = list(STRESS_COMPONENTS[dim])
     unknown = [c for c in hold if c not in components]
     if unknown:
-        raise ValueError(f"hold: no stress component {unknown[0]!r}; components are {components}")
+        raise ValueError(f"no stress component {unknown[0]!r} to impose; components are "
+                         f"{components}")
     if len(set(hold)) == ns:
-        raise ValueError("hold: at least one component must be strain-driven")
+        raise ValueError(f"every stress component {components} is imposed; at least one must "
+                         "be driven by its strain rate")
     if hold:  # mixed control: the stiffness with the held components' strain free
         from .integrator import held_stiffness
 
