@@ -200,10 +200,10 @@ def find_bands(x, y, values, threshold=0.5, min_rows=6):
 
 def bands_of_result(path, var="ebar_vp", time=None, **kw):
     """Bands in the ``fields`` group of a result file, at the last snapshot by default."""
-    ds = xr.open_dataset(path, group="fields", engine="netcdf4")
     from .recorder import snapshot
 
-    snap = snapshot(ds, time, path)
+    with xr.open_dataset(path, group="fields", engine="netcdf4") as ds:
+        snap = snapshot(ds, time, path).load()
     if var not in snap:
         raise KeyError(f"{path}: no field {var!r}")
     if "y" not in snap.coords:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 import types
 import warnings
@@ -385,6 +386,35 @@ class Case(_Strict):
         return self._parameters
 
 
+#: a location step that names a branch of a union (``float``,
+#: ``tagged-union[...]``, ``function-after[...]``), not a key of the case file
+_BRANCH = re.compile(r"^(float|int|str|bool|none|list|dict)$|^[\w-]+\[|^function-")
+#: errors that say only "this branch of the union does not take this type"
+_TYPE_MISMATCH = {"float_type", "int_type", "string_type", "bool_type", "dict_type",
+                  "model_type", "model_attributes_type", "list_type", "tuple_type"}
+
+
+def validation_message(exc: ValidationError) -> str:
+    """One line per problem, ``location: message``.  Of the errors of a union's
+    branches at one location, only those of the branch the input's type
+    selects are kept: a NaN given for a load is "not a finite number", not
+    also "not a valid dictionary"."""
+    groups: dict[str, list[dict]] = {}
+    for e in exc.errors():
+        loc = ".".join(str(x) for x in e["loc"] if not _BRANCH.match(str(x)))
+        groups.setdefault(loc, []).append(e)
+    parts = []
+    for loc, errors in groups.items():
+        specific = [e for e in errors if e["type"] not in _TYPE_MISMATCH]
+        if not specific and any(other.startswith(f"{loc}.") for other in groups):
+            continue  # another branch went deeper: its error is the one that applies
+        specific = specific or errors[:1]
+        for e in specific:
+            msg = e["msg"].removeprefix("Value error, ")
+            parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(dict.fromkeys(parts))
+
+
 class OverrideError(ValueError):
     """A ``--set KEY=VALUE`` that names no key of the case, or is malformed."""
 
@@ -395,17 +425,17 @@ def _key_path(key: str) -> list[str | int]:
     for part in key.split("."):
         name, _, rest = part.partition("[")
         if not name and not out:
-            raise OverrideError(f"--set {key}: a key starts with a section name, e.g. time.end")
+            raise OverrideError(f"{key}: a key starts with a section name, e.g. time.end")
         if name:
             out.append(name)
         while rest:
             index, sep, rest = rest.partition("]")
             if not sep or not index.isdigit():
-                raise OverrideError(f"--set {key}: an index is written [N], N a whole number")
+                raise OverrideError(f"{key}: an index is written [N], N a whole number")
             out.append(int(index))
             rest = rest.removeprefix("[")
     if not out or any(k == "" for k in out):
-        raise OverrideError(f"--set {key}: empty key")
+        raise OverrideError(f"{key}: empty key")
     return out
 
 
@@ -474,44 +504,55 @@ def _check_key(data, where, node, k, key) -> None:
     """``k`` must be a key the case accepts in the table ``node`` at ``where``."""
     known = _keys_at(data, where)
     if known is not None and k not in known:
-        raise OverrideError(f"--set {key}: unknown key {k!r}; valid keys of "
+        raise OverrideError(f"{key}: unknown key {k!r}; valid keys of "
                             f"{_dotted(where) or 'the case'}: {', '.join(known)}")
     if not isinstance(node, dict):
-        raise OverrideError(f"--set {key}: {_dotted(where)} is not a table")
+        raise OverrideError(f"{key}: {_dotted(where)} is not a table")
+
+
+def set_key(data: dict, key: str, value) -> dict:
+    """Set the dotted ``key`` of the raw case ``data`` to ``value`` (a parsed
+    TOML value), in place, before validation.  Keys are dotted, with ``[N]``
+    for the N-th (from 0) entry of a list: ``time.end``, ``material.gamma``,
+    ``boundary[2].velocity.y``.  Raises :class:`OverrideError` naming the key
+    and the valid ones."""
+    key = key.strip()
+    path = _key_path(key)
+    node, where = data, []
+    for k in path[:-1]:
+        if isinstance(k, int):
+            if not isinstance(node, list) or k >= len(node):
+                count = len(node) if isinstance(node, list) else 0
+                raise OverrideError(f"{key}: {_dotted(where)} has {count} entries"
+                                    + (f", [0] to [{count - 1}]" if count else ""))
+            node = node[k]
+        else:
+            _check_key(data, where, node, k, key)
+            node = node.setdefault(k, {})
+        where.append(k)
+    last = path[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise OverrideError(f"{key}: no entry [{last}] there")
+    else:
+        _check_key(data, where, node, last, key)
+    node[last] = value
+    return data
 
 
 def apply_overrides(data: dict, overrides) -> dict:
-    """Set each ``KEY=VALUE`` of ``overrides`` in the raw case ``data`` (in
-    place, before validation, so a value is checked like one in the file).
-    Keys are dotted, with ``[N]`` for the N-th (from 0) entry of a list:
+    """Apply each ``KEY=VALUE`` string of ``overrides`` (``--set``) to the raw
+    case ``data`` with :func:`set_key`, the value in TOML syntax:
     ``time.end=0.02``, ``material.gamma=2``,
-    ``boundary[2].velocity.y={ kind = "ramp", value = -2.0, t0 = 0.05 }``.
-    Raises :class:`OverrideError` naming the key and the valid ones."""
+    ``boundary[2].velocity.y={ kind = "ramp", value = -2.0, t0 = 0.05 }``."""
     for item in overrides:
         key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
+        if not sep or not key.strip():
             raise OverrideError(f"--set {item!r}: expected KEY=VALUE, e.g. time.end=0.02")
-        path = _key_path(key)
-        node, where = data, []
-        for k in path[:-1]:
-            if isinstance(k, int):
-                if not isinstance(node, list) or k >= len(node):
-                    count = len(node) if isinstance(node, list) else 0
-                    raise OverrideError(f"--set {key}: {_dotted(where)} has {count} entries"
-                                        + (f", [0] to [{count - 1}]" if count else ""))
-                node = node[k]
-            else:
-                _check_key(data, where, node, k, key)
-                node = node.setdefault(k, {})
-            where.append(k)
-        last = path[-1]
-        if isinstance(last, int):
-            if not isinstance(node, list) or last >= len(node):
-                raise OverrideError(f"--set {key}: no entry [{last}] there")
-        else:
-            _check_key(data, where, node, last, key)
-        node[last] = _value(raw.strip())
+        try:
+            set_key(data, key, _value(raw.strip()))
+        except OverrideError as exc:
+            raise OverrideError(f"--set {exc}") from None
     return data
 
 

@@ -53,35 +53,6 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-#: a location step that names a branch of a union (``float``,
-#: ``tagged-union[...]``, ``function-after[...]``), not a key of the case file
-_BRANCH = re.compile(r"^(float|int|str|bool|none|list|dict)$|^[\w-]+\[|^function-")
-#: errors that say only "this branch of the union does not take this type"
-_TYPE_MISMATCH = {"float_type", "int_type", "string_type", "bool_type", "dict_type",
-                  "model_type", "model_attributes_type", "list_type", "tuple_type"}
-
-
-def _validation_message(exc: ValidationError) -> str:
-    """One line per problem, ``location: message``.  Of the errors of a union's
-    branches at one location, only those of the branch the input's type
-    selects are kept: a NaN given for a load is "not a finite number", not
-    also "not a valid dictionary"."""
-    groups: dict[str, list[dict]] = {}
-    for e in exc.errors():
-        loc = ".".join(str(x) for x in e["loc"] if not _BRANCH.match(str(x)))
-        groups.setdefault(loc, []).append(e)
-    parts = []
-    for loc, errors in groups.items():
-        specific = [e for e in errors if e["type"] not in _TYPE_MISMATCH]
-        if not specific and any(other.startswith(f"{loc}.") for other in groups):
-            continue  # another branch went deeper: its error is the one that applies
-        specific = specific or errors[:1]
-        for e in specific:
-            msg = e["msg"].removeprefix("Value error, ")
-            parts.append(f"{loc}: {msg}" if loc else msg)
-    return "; ".join(dict.fromkeys(parts))
-
-
 def _boundary_locations(message: str, path, overrides) -> str:
     """``boundary.2.velocity.y`` -> ``boundary[2] (side "top").velocity.y``: the
     index as ``--set`` writes it, with the side it names."""
@@ -106,7 +77,7 @@ def load(path: str, output: str | None = None, force: bool = False, overrides=()
 
     ``force`` accepts a case outside the measured stable region, with a
     warning; ``overrides`` are ``--set KEY=VALUE`` strings."""
-    from .case import OverrideError, load_case
+    from .case import OverrideError, load_case, validation_message
 
     p = Path(path)
     try:
@@ -118,7 +89,7 @@ def load(path: str, output: str | None = None, force: bool = False, overrides=()
     except IsADirectoryError:
         raise InputError(f"{p}: is a directory, not a case file") from None
     except ValidationError as exc:
-        message = _validation_message(exc)
+        message = validation_message(exc)
         notes = ""
         for item in overrides:  # name the override a problem comes from
             key = re.sub(r"\[(\d+)\]", r".\1", item.partition("=")[0].strip())
@@ -314,6 +285,7 @@ def cmd_models(args) -> int:
 def cmd_point(args) -> int:
     from . import registry, source
     from .model import STRESS_COMPONENTS
+    from .case import validation_message
     from .point import material_point
 
     params = {}
@@ -354,7 +326,7 @@ def cmd_point(args) -> int:
     except registry.ModelError as exc:
         raise InputError(str(exc)) from None
     except ValidationError as exc:
-        raise InputError(f"model {args.model!r}: {_validation_message(exc)}") from None
+        raise InputError(f"model {args.model!r}: {validation_message(exc)}") from None
     except ValueError as exc:
         raise InputError(str(exc)) from None
     except source.SourceIntegrationError as exc:
