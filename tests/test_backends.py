@@ -115,8 +115,8 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
     exact = solve_ivp(rhs, (0.0, tau), y0, method="Radau", rtol=1e-12, atol=1e-9).y[:, -1]
     for rtol, bound in ((1e-4, 2e-3), (1e-8, 5e-6)):
         y = y0.copy()
-        code, steps = pointwise.relax_one(m.kernel, m.pack(p), D, np.zeros(3), y, 3, len(q), tau, rtol,
-                                          1e-9 * np.abs(D).max(), pointwise._scratch(3, len(q)))
+        code, steps = pointwise.relax_point(m.kernel, m.pack(p), D, np.zeros(3), y, 3, len(q),
+                                            tau, rtol, 1e-9 * np.abs(D).max())
         assert code == pointwise.OK and steps >= 1
         change = np.abs(exact[:3] - y0[:3]).max()
         assert change > 1e-3 * np.abs(y0[:3]).max()  # the interval does relax

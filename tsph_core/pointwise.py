@@ -301,6 +301,18 @@ def _scratch(ns, nq):
             np.empty(k, dtype=np.int64))
 
 
+@numba.njit(types.UniTuple(types.int64, 2)(KERNEL_TYPE, _v, _m, _v, _v, types.int64,
+                                           types.int64, types.float64, types.float64,
+                                           types.float64), cache=True)
+def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
+    """:func:`relax_one` for one particle called from Python (tests, tools),
+    with its own scratch.  Explicitly typed, so compiled once and cached for
+    every model; a call of ``relax_one`` itself with a model's kernel would
+    be compiled anew in each process."""
+    return relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor,
+                     _scratch(ns, nq))
+
+
 @numba.njit(_RELAX_SIG, parallel=True, cache=True)
 def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
           work, status):
