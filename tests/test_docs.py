@@ -78,3 +78,14 @@ def test_index_links_every_page():
     linked = {Path(t.split("#")[0]).name for t in LINK.findall(index)}
     missing = [p.name for p in DOCS if p.name != "index.md" and p.name not in linked]
     assert not missing, missing
+
+
+def test_sweep_file_docs_match_the_declaration():
+    from tsph_core.docs import sweep_markdown
+
+    doc = (ROOT / "docs" / "sweeps.md").read_text()
+    start = doc.index("<!-- generated from tsph_core.sweeps.Sweep")
+    end = doc.index("<!-- end of the generated part -->")
+    generated = doc[start:end].split("\n", 1)[1]
+    assert generated.strip() == sweep_markdown().strip(), \
+        "regenerate the sweep-file tables of docs/sweeps.md from tsph_core.docs.sweep_markdown()"

@@ -19,7 +19,10 @@ from tsph_core import scene
 from tsph_core.cli import main
 
 ROOT = Path(__file__).parents[1]
-EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
+#: the example case files; examples/sweep_*.toml are sweep files (tests/test_sweeps.py)
+EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml")
+                  if not p.name.startswith("sweep_"))
+SWEEPS = sorted((ROOT / "examples").glob("sweep_*.toml"))
 #: examples small enough to run in the test suite (a few seconds each)
 SMALL = ["bar_pulse.toml", "bar_step.toml", "plane_wave.toml", "soil_elastic.toml"]
 
@@ -28,6 +31,13 @@ SMALL = ["bar_pulse.toml", "bar_step.toml", "plane_wave.toml", "soil_elastic.tom
 def test_every_example_passes_check(path, capsys):
     assert main(["check", str(path)]) == 0
     assert "valid" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.name)
+def test_every_example_sweep_is_valid(path):
+    from tsph_core.sweeps import load_sweep
+
+    assert len(load_sweep(path).points) >= 2
 
 
 @pytest.mark.parametrize("name", SMALL)

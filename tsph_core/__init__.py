@@ -28,6 +28,8 @@ _EXPORTS = {
     "Interrupted": "simulation",
     "NumericalFailure": "simulation",
     "Simulation": "simulation",
+    "sweep": "sweeps",
+    "open_sweep": "sweeps",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

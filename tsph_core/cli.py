@@ -8,13 +8,16 @@
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
     tsph plot OUT --history A,B          draw history series against time
+    tsph plot SWEEP.nc --bands           band measures of a sweep against its keys
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
     tsph export OUT [-o DIR]             ParaView time series (.vtu per snapshot, .pvd)
+    tsph sweep SWEEP [--scheduler ADDRESS] [--workers N] [--threads-per-worker T]
+                                         run a parameter sweep on Dask, one combined file
 
 Exit status: 0 success; 2 invalid input (a model that breaks the model
 contract included) or an output that cannot be written; 3 numerical
-failure; 130 and 143 a run stopped by SIGINT and SIGTERM.  A run that does
+failure (tsph sweep: a case failed; the others ran); 130 and 143 a run stopped by SIGINT and SIGTERM.  A run that does
 not complete leaves its records in NAME.partial.nc and never replaces an
 earlier NAME.nc.  tsph --debug ... also prints the traceback behind an
 error.
@@ -380,6 +383,28 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweeps import SweepError, sweep
+
+    try:
+        tree = sweep(args.sweep, overrides=args.set, force=args.force,
+                     scheduler=args.scheduler, workers=args.workers,
+                     threads_per_worker=args.threads_per_worker, progress=not args.quiet)
+    except SweepError as exc:
+        raise InputError(str(exc)) from None
+    root = tree.ds
+    status = [str(s) for s in root["status"].values]
+    counts = {s: status.count(s) for s in ("ok", "skipped", "failed")}
+    if not args.quiet:
+        print(f"wrote {tree.attrs['written_to']}: {len(status)} cases, {counts['ok']} ok, "
+              f"{counts['skipped']} skipped (complete from an earlier run), "
+              f"{counts['failed']} failed")
+    for k, s in enumerate(status):
+        if s == "failed":
+            print(f"tsph: case {k} failed: {root['message'].values[k]}", file=sys.stderr)
+    return EXIT_NUMERICAL if counts["failed"] else 0
+
+
 def cmd_schema(args) -> int:
     from .case import Case
     from .docs import case_markdown
@@ -394,6 +419,16 @@ def cmd_plot(args) -> int:
     path = Path(args.result)
     if not path.exists():
         raise InputError(f"{path}: no such file")
+    if args.bands:
+        from .plot import plot_sweep_bands
+
+        png = args.output or f"{path.with_suffix('')}_bands.png"
+        try:
+            plot_sweep_bands(path, png, x=args.x, hue=args.hue)
+        except PlotError as exc:
+            raise InputError(str(exc)) from None
+        print(f"wrote {png}")
+        return 0
     if not (args.var or args.history):
         raise InputError("plot: give --var NAME (a field, or with --probe a probe variable) "
                          "or --history NAME[,NAME...]")
@@ -484,6 +519,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="VTK XML unstructured grids with a .pvd time collection")
     p.add_argument("-o", "--output", metavar="DIR", help="directory (default: beside the result)")
     p.set_defaults(func=cmd_export)
+    p = sub.add_parser("sweep", help="run a parameter sweep on Dask; one combined netCDF")
+    p.add_argument("sweep", help="the sweep file (TOML): a base case, a [grid] or [[case]] "
+                                 "tables, what to collect (docs/sweeps.md)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://host:8786) or its scheduler file; "
+                        "default: a LocalCluster on this machine")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="LocalCluster worker processes (default: one per core, at most one "
+                        "per case), each running one case at a time")
+    p.add_argument("--threads-per-worker", type=int, metavar="T",
+                   help="Numba threads per case (default: the cores shared among the workers "
+                        "of each host)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key of the base case, in every case (as tsph run --set)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("bands", help="find shear bands in a result's final field")
     p.add_argument("result", help="a 2D result file (netCDF4)")
     p.add_argument("--var", default="ebar_vp", help="the field whose ridges are the bands")
@@ -503,6 +555,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw on the deformed configuration, displacement x SCALE")
     p.add_argument("--mirror", action="store_true", help="mirror about x = 0 (symmetry axis)")
     p.add_argument("--probe", help="plot this probe's time history instead")
+    p.add_argument("--bands", action="store_true",
+                   help="a combined sweep file: band inclination, width and peak ebar_vp "
+                        "against a swept key")
+    p.add_argument("--x", metavar="KEY", help="with --bands: the swept key on the x axis "
+                                              "(default: the first)")
+    p.add_argument("--hue", metavar="KEY", help="with --bands: one line per value of this "
+                                                "swept key (default: the second)")
     p.add_argument("-o", "--output", help="PNG file")
     p.set_defaults(func=cmd_plot)
     return parser

@@ -68,63 +68,31 @@ def case_markdown() -> str:
         "",
     ]
 
-    def resolve(node):
-        if isinstance(node, dict) and "$ref" in node:
-            return defs[node["$ref"].split("/")[-1]]
-        return node
-
-    def type_of(node):
-        node = resolve(node)
-        if "enum" in node or "const" in node:
-            return " or ".join(repr(v) for v in node.get("enum", [node.get("const")]))
-        for key in ("anyOf", "oneOf"):
-            if key in node:
-                return " or ".join(type_of(n) for n in node[key])
-        if node.get("type") == "array":
-            return f"list of {type_of(node.get('items', {}))}"
-        extra = node.get("additionalProperties")
-        if node.get("type") == "object" and isinstance(extra, dict):
-            return f"table of {type_of(extra)}"
-        t = node.get("type")
-        if t in ("number", "integer", "string", "boolean"):
-            bounds = [f"{op} {node[k]}" for k, op in (
-                ("exclusiveMinimum", ">"), ("minimum", ">="),
-                ("exclusiveMaximum", "<"), ("maximum", "<=")) if k in node]
-            return t + (f" ({', '.join(bounds)})" if bounds else "")
-        return node.get("title", t or "any")
-
-    def section(title, node, level=2):
-        node = resolve(node)
-        props = node.get("properties", {})
-        out.extend([f"{'#' * level} {title}", ""])
-        doc = node.get("description")
-        if doc:
-            out.extend([doc, ""])
-        if props:
-            out.extend(["| key | type | default | description |", "|---|---|---|---|"])
-            required = set(node.get("required", []))
-            for key, sub in props.items():
-                if key in required:
-                    default = "required"
-                elif "default" in sub:
-                    default = f"`{json.dumps(sub['default'])}`"
-                else:
-                    default = "see below" if "$ref" in sub else "`[]`"
-                desc = (sub.get("description") or resolve(sub).get("description") or "")
-                out.append(f"| `{key}` | {type_of(sub)} | {default} | {desc.splitlines()[0] if desc else ''} |")
-            out.append("")
-
     for key, sub in schema["properties"].items():
-        sub_r = resolve(sub)
+        sub_r = _resolve(sub, defs)
         if key == "geometry":
             for ref in sub.get("oneOf", sub.get("anyOf", [])):
-                section(f"`[geometry]`, kind = {resolve(ref)['properties']['kind'].get('const')!r}", ref)
+                kind = _resolve(ref, defs)['properties']['kind'].get('const')
+                _section(out, f"`[geometry]`, kind = {kind!r}", ref, defs)
         elif key == "boundary":
-            section("`[[boundary]]`", sub_r["items"])
+            _section(out, "`[[boundary]]`", sub_r["items"], defs)
         else:
-            section(f"`[{key}]`", sub_r)
+            _section(out, f"`[{key}]`", sub_r, defs)
     for name in ("ConstantLoad", "RampLoad", "PulseLoad", "TableLoad", "Probe", "InitialStress"):
-        section(f"`{name}`", defs[name], level=3)
+        _section(out, f"`{name}`", defs[name], defs, level=3)
+    return "\n".join(out)
+
+
+def sweep_markdown() -> str:
+    """The keys of a sweep file (docs/sweeps.md), from its JSON Schema."""
+    from .sweeps import Sweep
+
+    schema = Sweep.model_json_schema(by_alias=True)
+    defs = schema.get("$defs", {})
+    out: list[str] = []
+    _section(out, "The sweep file", {k: v for k, v in schema.items() if k != "description"},
+             defs, level=3)
+    _section(out, "`[output]`", defs["SweepOutput"], defs, level=4)
     return "\n".join(out)
 
 
@@ -157,3 +125,53 @@ def models_markdown() -> str:
 
             out += [textwrap.dedent(doc[1]).strip(), ""]
     return "\n".join(out)
+
+
+def _resolve(node, defs):
+    if isinstance(node, dict) and "$ref" in node:
+        return defs[node["$ref"].split("/")[-1]]
+    return node
+
+def _type_of(node, defs):
+    node = _resolve(node, defs)
+    if "enum" in node or "const" in node:
+        return " or ".join(repr(v) for v in node.get("enum", [node.get("const")]))
+    for key in ("anyOf", "oneOf"):
+        if key in node:
+            return " or ".join(_type_of(n, defs) for n in node[key])
+    if node.get("type") == "array":
+        return f"list of {_type_of(node.get('items', {}), defs)}"
+    extra = node.get("additionalProperties")
+    if node.get("type") == "object" and isinstance(extra, dict):
+        return f"table of {_type_of(extra, defs)}"
+    t = node.get("type")
+    if t == "object" and not node.get("properties"):
+        return "table"
+    if t in ("number", "integer", "string", "boolean"):
+        bounds = [f"{op} {node[k]}" for k, op in (
+            ("exclusiveMinimum", ">"), ("minimum", ">="),
+            ("exclusiveMaximum", "<"), ("maximum", "<=")) if k in node]
+        return t + (f" ({', '.join(bounds)})" if bounds else "")
+    return node.get("title", t or "any")
+
+def _section(out, title, node, defs, level=2):
+    """Append a markdown table of the keys of the schema ``node`` to ``out``."""
+    node = _resolve(node, defs)
+    props = node.get("properties", {})
+    out.extend([f"{'#' * level} {title}", ""])
+    doc = node.get("description")
+    if doc:
+        out.extend([doc, ""])
+    if props:
+        out.extend(["| key | type | default | description |", "|---|---|---|---|"])
+        required = set(node.get("required", []))
+        for key, sub in props.items():
+            if key in required:
+                default = "required"
+            elif "default" in sub:
+                default = f"`{json.dumps(sub['default'])}`"
+            else:
+                default = "see below" if "$ref" in sub else "`[]`"
+            desc = (sub.get("description") or _resolve(sub, defs).get("description") or "")
+            out.append(f"| `{key}` | {_type_of(sub, defs)} | {default} | {desc.splitlines()[0] if desc else ''} |")
+        out.append("")

@@ -167,3 +167,52 @@ def _lines(ds, series, title, png):
     fig.savefig(png, dpi=150)
     plt.close(fig)
     return png
+
+
+#: the band measures of a sweep drawn by :func:`plot_sweep_bands`, and how the
+#: bands of one case are summarised
+SWEEP_BAND_PANELS = (("band_inclination_deg", "mean"), ("band_width_m", "mean"),
+                     ("band_peak", "max"))
+
+
+def plot_sweep_bands(path, png, x=None, hue=None):
+    """Band inclination, width (means over a case's bands) and peak
+    ``ebar_vp`` (the largest) of a combined sweep file against the swept key
+    ``x`` (default: the first), one line per value of ``hue`` (default: the
+    second swept key, if any)."""
+    try:
+        tree = xr.open_datatree(path, engine="netcdf4")
+    except OSError as exc:
+        raise PlotError(f"{path}: not a netCDF file ({exc})") from None
+    if tree.attrs.get("title") != "tsph sweep" or "bands" not in tree.children:
+        raise PlotError(f"{path}: not a tsph sweep result with collected bands "
+                        "(collect = [\"bands\"] in the sweep file)")
+    ds = tree["bands"].to_dataset()
+    keys = [k for k, c in ds.coords.items() if c.dims == ("case",) and k != "case"]
+    x = x or keys[0]
+    hue = hue if hue is not None else next((k for k in keys if k != x), None)
+    for k in (x, hue):
+        if k is not None and k not in keys:
+            raise PlotError(f"{path}: {k!r} is not a swept key; swept keys are {keys}")
+    groups = [None] if hue is None else list(dict.fromkeys(ds[hue].values.tolist()))
+    fig, axes = plt.subplots(1, len(SWEEP_BAND_PANELS), figsize=(11, 3.4))
+    for ax, (name, how) in zip(axes, SWEEP_BAND_PANELS):
+        da = getattr(ds[name], how)("band", skipna=True, keep_attrs=True)
+        for g in groups:
+            sel = np.ones(ds.sizes["case"], bool) if g is None else ds[hue].values == g
+            xv, yv = ds[x].values[sel], da.values[sel]
+            order = np.argsort(xv)
+            ax.plot(xv[order], yv[order], "o-", label=None if g is None else f"{hue} = {g:g}"
+                    if isinstance(g, float) else f"{hue} = {g}")
+        xv = np.asarray(ds[x].values, dtype=float)
+        if np.all(xv > 0) and xv.max() > 10 * xv.min():
+            ax.set_xscale("log")
+        ax.set_xlabel(x)
+        ax.set_ylabel(label(ds[name]))
+        ax.set_title(f"{how} over a case's bands", fontsize=9)
+    if hue is not None:
+        axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=150)
+    plt.close(fig)
+    return png
