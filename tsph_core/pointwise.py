@@ -39,6 +39,8 @@ into :class:`tsph_core.source.SourceIntegrationError` (exit status 3).
 """
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 from numba import prange, types
@@ -83,6 +85,29 @@ _ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
 
 #: status codes
 OK, NONFINITE, TOO_MANY_STEPS = 0, 1, 2
+
+
+def typed_on_first_call(signature, **options):
+    """``numba.njit(signature, cache=True, **options)``, applied on the first
+    call instead of at import, for the functions called from Python: each
+    explicitly typed function loads its machine code from Numba's cache at
+    about 70 ms, which ``import tsph_core.pointwise`` (and so ``tsph check``)
+    need not pay for the ones it does not call.  The cache entry is the one
+    the decorator at import would use (same function, same signature)."""
+    def wrap(py):
+        compiled = None
+
+        @functools.wraps(py)
+        def call(*args):
+            nonlocal compiled
+            if compiled is None:
+                compiled = numba.njit(signature, cache=True, **options)(py)
+            return compiled(*args)
+
+        call.py_func = py
+        return call
+
+    return wrap
 
 
 def failure(code: int, max_steps: int, interval: str = "interval") -> str:
@@ -301,9 +326,9 @@ def _scratch(ns, nq):
             np.empty(k, dtype=np.int64))
 
 
-@numba.njit(types.UniTuple(types.int64, 2)(KERNEL_TYPE, _v, _m, _v, _v, types.int64,
-                                           types.int64, types.float64, types.float64,
-                                           types.float64), cache=True)
+@typed_on_first_call(types.UniTuple(types.int64, 2)(
+    KERNEL_TYPE, _v, _m, _v, _v, types.int64, types.int64, types.float64, types.float64,
+    types.float64))
 def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
     """:func:`relax_one` for one particle called from Python (tests, tools),
     with its own scratch.  Explicitly typed, so compiled once and cached for
@@ -313,7 +338,7 @@ def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
                      _scratch(ns, nq))
 
 
-@numba.njit(_RELAX_SIG, parallel=True, cache=True)
+@typed_on_first_call(_RELAX_SIG, parallel=True)
 def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
           work, status):
     """Relax every real particle over tau, in place; returns the number active.
@@ -372,7 +397,7 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
     return counts.sum()
 
 
-@numba.njit(_PATH_SIG, cache=True)
+@typed_on_first_call(_PATH_SIG)
 def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_steps, out,
                 substeps):
     """A material point driven at a constant strain rate, ``out[0] = y`` to ``out[-1]``.
@@ -427,7 +452,7 @@ def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_ste
     return OK, out.shape[0] - 1
 
 
-@numba.njit(_EVAL_SIG, cache=True)
+@typed_on_first_call(_EVAL_SIG)
 def evaluate(kernel, prm, stress, state):
     """Vectorised source from the kernel: engineering eps_vp (n, ns) and q_dot (n, nq)."""
     n, ns = stress.shape
@@ -446,7 +471,7 @@ def evaluate(kernel, prm, stress, state):
     return ep, qrate
 
 
-@numba.njit(_ACTIVE_SIG, cache=True)
+@typed_on_first_call(_ACTIVE_SIG)
 def evaluate_active(kernel, prm, stress, state):
     """The kernel's yield check for every particle."""
     n = stress.shape[0]
