@@ -18,7 +18,7 @@ from pathlib import Path
 
 import tsph_core as tsph
 from tsph_core.bands import asdict, bands_of_result, table
-from tsph_core.plot import plot_field
+from tsph_core.plot import plot_field, plot_panel
 
 ROOT = Path(__file__).parents[1]
 
@@ -77,8 +77,7 @@ def main():
     figs.mkdir(exist_ok=True)
     plot_field(out / "soil_full_41_g20.nc", "ebar_vp", figs / "soil_full_ebar_vp.png")
     plot_field(out / "soil_half_21_g20.nc", "ebar_vp", figs / "soil_half_ebar_vp.png", mirror=True)
-    plot_field(out / "soil_half_21_g20.nc", "ebar_vp", figs / "soil_half_deformed.png",
-               mirror=True, deformed=1.0)
+    plot_panel(out / "soil_half_21_g20.nc", figs / "soil_half_deformed.png", mirror=True)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ out-of-range time; item 7, the point table; item 8, --version and CF)."""
 from pathlib import Path
 
 import netCDF4
+import numpy as np
 import pytest
 
 import tsph_core as tsph
@@ -148,3 +149,57 @@ def test_every_option_has_help_and_the_help_has_no_markup(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "``" not in capsys.readouterr().out
+
+
+def test_a_fold_is_found_at_the_scale_where_a_cell_turns_over():
+    """A node of a 3 x 3 lattice (spacing h) moved along +x by s passes its
+    right-hand neighbours' column at s = h: the cells fold there, not
+    before; a uniform stretch never folds them."""
+    from tsph_core.plot import cell_areas, unfolded_scale
+
+    h = 0.1
+    y, x = np.mgrid[0:3, 0:3] * h
+    ux, uy = np.zeros_like(x), np.zeros_like(y)
+    ux[1, 1] = 1.0
+    assert abs(unfolded_scale(x, y, ux, uy, 10.0) - h) < 1e-9
+    assert np.all(cell_areas(x + 0.99 * h * ux, y) > 0)
+    assert unfolded_scale(x, y, x, y, 50.0) == 50.0
+
+
+@pytest.fixture(scope="module")
+def banded(tmp_path_factory):
+    """The half soil sample on an 11 x 21 lattice to 0.03 s: bands
+    have started."""
+    out = tmp_path_factory.mktemp("panel") / "half.nc"
+    case = tsph.load_case(ROOT / "examples" / "soil_half.toml",
+                          overrides=["geometry.nx=11", "geometry.ny=21", "time.end=0.03",
+                                     "output.field_interval=0.015"])
+    tsph.Simulation(case).run(out).close()
+    return out
+
+
+def test_the_panel_draws_the_bands_on_the_deformed_body(banded, tmp_path):
+    import matplotlib.pyplot as plt
+
+    from tsph_core.bands import bands_of_result
+    from tsph_core.plot import plot_field
+
+    bands = bands_of_result(banded)
+    assert bands
+    fig, ax = plt.subplots()
+    plot_field(banded, "ebar_vp", None, deformed=1.0, mirror=True, ax=ax, bands=bands)
+    lines = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+    assert len(lines) == 2 * len(bands)  # each band and its mirror image
+    # the lattice cells are drawn: (ny, nx) nodes of the mirrored lattice
+    mesh = ax.collections[0]
+    assert mesh.get_coordinates().shape[:2] == (21, 21)
+    plt.close(fig)
+    assert main(["plot", str(banded), "--panel", "--mirror", "-o", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_folding_scale_is_reported_with_the_largest_safe_one(banded, tmp_path, capsys):
+    from tsph_core.plot import plot_field
+
+    with pytest.warns(UserWarning, match="fold over at displacement x 10000; the largest scale"):
+        plot_field(banded, "ebar_vp", tmp_path / "f.png", deformed=1e4)

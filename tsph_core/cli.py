@@ -8,6 +8,7 @@
     tsph schema [--markdown]             JSON Schema of the case file (or its docs)
     tsph plot OUT --var NAME [...]       draw a field snapshot or a probe history
     tsph plot OUT --history A,B          draw history series against time
+    tsph plot OUT --panel [--mirror]     ebar_vp on the deformed body, bands drawn over it
     tsph plot SWEEP.nc --bands           band measures of a sweep against its keys
     tsph point MODEL --param ... [...]   material-point driver
     tsph bands OUT                       measure shear bands in ebar_vp
@@ -429,6 +430,17 @@ def cmd_plot(args) -> int:
             raise InputError(str(exc)) from None
         print(f"wrote {png}")
         return 0
+    if args.panel:
+        from .plot import plot_panel
+
+        png = args.output or f"{path.with_suffix('')}_panel.png"
+        try:
+            plot_panel(path, png, time=args.time, deformed=args.deformed or 1.0,
+                       mirror=args.mirror)
+        except PlotError as exc:
+            raise InputError(str(exc)) from None
+        print(f"wrote {png}")
+        return 0
     if not (args.var or args.history):
         raise InputError("plot: give --var NAME (a field, or with --probe a probe variable) "
                          "or --history NAME[,NAME...]")
@@ -555,6 +567,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw on the deformed configuration, displacement x SCALE")
     p.add_argument("--mirror", action="store_true", help="mirror about x = 0 (symmetry axis)")
     p.add_argument("--probe", help="plot this probe's time history instead")
+    p.add_argument("--panel", action="store_true",
+                   help="the seed's figure: ebar_vp on the deformed body (--deformed SCALE, "
+                        "default 1) with the bands of tsph bands drawn over it")
     p.add_argument("--bands", action="store_true",
                    help="a combined sweep file: band inclination, width and peak ebar_vp "
                         "against a swept key")

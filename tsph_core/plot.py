@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import matplotlib
-import matplotlib.tri
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -57,12 +56,62 @@ def _fields(path) -> xr.Dataset:
         raise PlotError(f"{path}: not a tsph result file ({exc})") from None
 
 
-def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
+def _grid(snap, names):
+    """The lattice ``(ny, nx)`` arrays of the snapshot's variables ``names``
+    (``x`` and ``y`` among them), placed by the lattice indices ``i``, ``j``."""
+    i, j = snap["i"].values, snap["j"].values
+    shape = (j.max() + 1, i.max() + 1)
+    out = []
+    for n in names:
+        g = np.full(shape, np.nan)
+        g[j, i] = snap[n].values
+        out.append(g)
+    return out
+
+
+def _mirrored(g, sign=1.0):
+    """A lattice array and its image across x = 0 (column 0 on the axis)."""
+    return np.concatenate([sign * g[:, :0:-1], g], axis=1)
+
+
+def cell_areas(x, y):
+    """Signed areas of the two triangles of every lattice cell of the node
+    arrays ``x``, ``y`` (ny, nx), split along the same diagonal: all positive
+    while no cell is folded."""
+    a = (x[:-1, 1:] - x[:-1, :-1]) * (y[1:, :-1] - y[:-1, :-1]) \
+        - (x[1:, :-1] - x[:-1, :-1]) * (y[:-1, 1:] - y[:-1, :-1])
+    b = (x[1:, :-1] - x[1:, 1:]) * (y[:-1, 1:] - y[1:, 1:]) \
+        - (x[:-1, 1:] - x[1:, 1:]) * (y[1:, :-1] - y[1:, 1:])
+    return np.concatenate([a.ravel(), b.ravel()])
+
+
+def unfolded_scale(x, y, ux, uy, scale):
+    """The largest displacement scale up to ``scale`` at which no lattice cell
+    of ``x + s ux``, ``y + s uy`` folds (bisection; each area is quadratic in s)."""
+    def ok(s):
+        return bool(np.all(cell_areas(x + s * ux, y + s * uy) > 0.0))
+    if ok(scale):
+        return scale
+    lo, hi = 0.0, scale
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None, bands=None):
     """Particles coloured by ``var`` at the snapshot nearest ``time`` (default: last).
 
-    ``deformed`` draws them at ``x + deformed * displacement``; ``mirror``
-    adds the image across x = 0 (a symmetry axis) for half-domain cases.
+    In 2D the lattice cells are drawn, colour interpolated between their
+    corner particles.  ``deformed`` draws them at ``x + deformed *
+    displacement``; a scale at which a cell folds over (the corner zig-zag of
+    docs/numerics.md does that) is reported with the largest one that does
+    not.  ``mirror`` adds the image across x = 0 (a symmetry axis) for
+    half-domain cases.  ``bands`` (of :func:`tsph_core.bands.find_bands`)
+    are drawn as lines, carried by the displacement.
     """
+    import warnings
+
     ds = _fields(path)
     if var not in ds:
         raise PlotError(f"{path}: no field {var!r}; fields are {sorted(ds.data_vars)}")
@@ -70,42 +119,52 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
         snap = snapshot(ds, time, path)
     except ValueError as exc:
         raise PlotError(str(exc)) from None
-    x = snap["x"].values.copy()
-    y = snap["y"].values.copy() if "y" in snap.coords else np.zeros_like(x)
-    if deformed:
-        if "displacement_x" not in snap:
-            raise PlotError(f"{path}: --deformed needs displacement in output.fields")
-        x = x + deformed * snap["displacement_x"].values
-        if "displacement_y" in snap:
-            y = y + deformed * snap["displacement_y"].values
-    c = snap[var].values
-    if mirror:
-        image = snap["x"].values > 0  # particles on the axis are not repeated
-        x = np.concatenate([-x[image], x])
-        y, c = np.concatenate([y[image], y]), np.concatenate([c[image], c])
+    if deformed and "displacement_x" not in snap:
+        raise PlotError(f"{path}: --deformed needs displacement in output.fields")
+    c_all = snap[var].values
+    scale, prefix = si_scale(c_all, ds[var].attrs.get("units", ""))
     own = ax is None
-    if own:
-        span = (np.ptp(x) or 1.0, np.ptp(y) or 1.0)
-        fig, ax = plt.subplots(figsize=(4 + 4 * span[0] / max(span), 1 + 5 * span[1] / max(span)))
-    if "y" in snap.coords:
-        # the lattice triangulated in the reference configuration, drawn
-        # (possibly deformed) with values interpolated linearly in each triangle
-        ref_x = snap["x"].values
+    if "y" not in snap.coords:
+        x = snap["x"].values + (deformed * snap["displacement_x"].values if deformed else 0.0)
+        if own:
+            fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.plot(x, c_all / scale, ".-", ms=2)
+        ax.set_ylabel(label(ds[var], scale, prefix))
+    else:
+        names = ["x", "y", var] + (["displacement_x", "displacement_y"] if deformed else [])
+        grids = _grid(snap, names)
+        x, y, c = grids[:3]
         if mirror:
-            ref_x = np.concatenate([-ref_x[image], ref_x])
-        tri = matplotlib.tri.Triangulation(ref_x, snap["y"].values if not mirror else
-                                           np.concatenate([snap["y"].values[image], snap["y"].values]))
-        tri = matplotlib.tri.Triangulation(x, y, tri.triangles)
-        scale, prefix = si_scale(c, ds[var].attrs.get("units", ""))
+            x, y, c = _mirrored(x, -1.0), _mirrored(y), _mirrored(c)
+        if deformed:
+            ux, uy = grids[3:]
+            if mirror:
+                ux, uy = _mirrored(ux, -1.0), _mirrored(uy)
+            safe = unfolded_scale(x, y, ux, uy, deformed)
+            if safe < deformed:
+                warnings.warn(f"{path}: lattice cells fold over at displacement x {deformed:g}; "
+                              f"the largest scale without a fold is {safe:.3g} (a fold is "
+                              "the corner zig-zag of docs/numerics.md, or a scale too large)",
+                              stacklevel=2)
+            x, y = x + deformed * ux, y + deformed * uy
+        if own:
+            span = (np.nanmax(x) - np.nanmin(x) or 1.0, np.nanmax(y) - np.nanmin(y) or 1.0)
+            fig, ax = plt.subplots(figsize=(4 + 4 * span[0] / max(span),
+                                            1 + 5 * span[1] / max(span)))
         cmap, limits = colour_map(c / scale)
-        art = ax.tripcolor(tri, c / scale, shading="gouraud", cmap=cmap, **limits)
+        art = ax.pcolormesh(x, y, c / scale, shading="gouraud", cmap=cmap, **limits)
+        for b in bands or []:
+            ends = np.array([[b.start_x, b.start_y], [b.end_x, b.end_y]])
+            if deformed:  # carried by the displacement of the nearest particles
+                for e in ends:
+                    k = np.argmin(np.hypot(snap["x"].values - e[0], snap["y"].values - e[1]))
+                    e += deformed * np.array([snap["displacement_x"].values[k],
+                                              snap["displacement_y"].values[k]])
+            for sign in ((1.0, -1.0) if mirror else (1.0,)):
+                ax.plot(sign * ends[:, 0], ends[:, 1], "w--", lw=1.2)
         ax.set_aspect("equal")
         ax.set_ylabel("y [m]")
         plt.colorbar(art, ax=ax, label=label(ds[var], scale, prefix))
-    else:
-        scale, prefix = si_scale(c, ds[var].attrs.get("units", ""))
-        ax.plot(x, c / scale, ".-", ms=2)
-        ax.set_ylabel(label(ds[var], scale, prefix))
     ax.set_xlabel("x [m]")
     title = f"{ds[var].attrs.get('long_name', var)} at t = {float(snap.time):.4g} s"
     if deformed:
@@ -116,6 +175,19 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None):
         fig.savefig(png, dpi=150)
         plt.close(fig)
     return png
+
+
+def plot_panel(path, png, time=None, deformed=1.0, mirror=False):
+    """A figure in the seed's style: ``ebar_vp`` on the deformed body (true
+    scale by default), with the shear bands of ``tsph bands`` drawn over it."""
+    from .bands import bands_of_result
+
+    try:
+        bands = bands_of_result(path, time=time)
+    except (KeyError, ValueError) as exc:
+        raise PlotError(f"{path}: --panel: {str(exc).strip(chr(39))}") from None
+    return plot_field(path, "ebar_vp", png, time=time, deformed=deformed, mirror=mirror,
+                      bands=bands)
 
 
 def plot_probe(path, var, probe, png):
