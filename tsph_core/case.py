@@ -65,13 +65,17 @@ class BarGeometry(_Strict):
 
 
 class RectangleGeometry(_Strict):
-    """2D rectangle [0, width] x [0, height], plane stress, square lattice."""
+    """2D rectangle [0, width] x [0, height], square lattice, in plane stress
+    (the seed's) or plane strain."""
 
     kind: Literal["rectangle"]
     width: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="width along x [m]")
     height: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="height along y [m]")
     nx: Count = Field(ge=3, description="real particles along x, sides included")
     ny: Count = Field(ge=3, description="real particles along y, sides included")
+    hypothesis: Literal["plane_stress", "plane_strain"] = Field(
+        "plane_stress", description="plane stress (sigma_zz = 0, the seed's) or plane strain "
+                                    "(eps_zz = 0; sigma_zz a field, recorded as stress_zz)")
 
 
 Geometry = Annotated[Union[BarGeometry, RectangleGeometry], Field(discriminator="kind")]
@@ -160,6 +164,7 @@ class InitialStress(_Strict):
     xx: Real = Field(default=0.0, description="initial sigma_xx [Pa], tension positive")
     yy: Real = Field(default=0.0, description="initial sigma_yy [Pa] (2D only)")
     xy: Real = Field(default=0.0, description="initial sigma_xy [Pa] (2D only)")
+    zz: Real = Field(default=0.0, description="initial sigma_zz [Pa] (plane strain only)")
 
 
 class Initial(_Strict):
@@ -257,7 +262,8 @@ class Case(_Strict):
         try:  # the contract's probe, with this case's parameters
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                contract.probe(cls, self._parameters)
+                contract.probe(cls, self._parameters, sizes=(1, 3, 4)
+                               if self.hypothesis == "plane_strain" else (1, 3))
         except contract.ModelContractError as exc:
             raise ValueError(f"material.model: {exc}") from None
         self._model = cls
@@ -265,6 +271,9 @@ class Case(_Strict):
         sides = ("left", "right") if bar else ("left", "right", "bottom", "top")
         if bar and (self.initial.stress.yy or self.initial.stress.xy):
             raise ValueError("initial.stress: a bar has only the component xx")
+        if self.initial.stress.zz and self.hypothesis != "plane_strain":
+            raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
+                             "(geometry.hypothesis = \"plane_strain\")")
         state_names = [sv.name for sv in cls.state]
         for name in self.output.fields:
             if name not in FIELD_GROUPS and name not in state_names:
@@ -316,10 +325,17 @@ class Case(_Strict):
         g = self.geometry
         return g.length / (g.n - 1) if g.kind == "bar" else g.width / (g.nx - 1)
 
+    @property
+    def hypothesis(self) -> str:
+        """``uniaxial_stress`` (a bar), ``plane_stress`` or ``plane_strain``."""
+        g = self.geometry
+        return "uniaxial_stress" if g.kind == "bar" else g.hypothesis
+
     def wave_speed(self) -> float:
         """Fastest elastic wave speed of the material in this geometry [m/s]."""
         p = self._parameters
-        return wave_speed(p.E, p.nu, p.density, 1 if self.geometry.kind == "bar" else 2)
+        return wave_speed(p.E, p.nu, p.density, 1 if self.geometry.kind == "bar" else 2,
+                          self.hypothesis)
 
     def steps(self) -> tuple[int, float]:
         """``(n_steps, dt)``: the uniform step, at most the requested one

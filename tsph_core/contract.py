@@ -87,8 +87,15 @@ def check_model(cls, parameters=None, origin: str | None = None) -> None:
         probe(cls, prm, origin)
 
 
-def probe(cls, parameters, origin: str | None = None) -> None:
-    """The probe of item 3 of the contract, with the given parameters."""
+#: the stress-array sizes of the hypotheses, and their names
+HYPOTHESIS_OF_SIZE = {1: "uniaxial stress", 3: "plane stress", 4: "plane strain"}
+_COMPONENTS_OF_SIZE = {1: "xx", 3: "xx, yy, gamma_xy", 4: "xx, yy, gamma_xy, zz"}
+
+
+def probe(cls, parameters, origin: str | None = None, sizes=(1, 3)) -> None:
+    """The probe of item 3 of the contract, with the given parameters, in the
+    hypotheses of stress-array ``sizes`` (1 uniaxial stress, 3 plane stress,
+    4 plane strain: a case in plane strain adds 4)."""
     where = f" ({origin})" if origin else ""
     label = f"model {cls.name!r}{where}"
 
@@ -99,7 +106,7 @@ def probe(cls, parameters, origin: str | None = None) -> None:
         _parameters(cls, parameters, fail)
     if not cls.has_source:
         return
-    for ns in (1, 3):
+    for ns in sizes:
         stress = probe_stresses(prm.E, ns)
         state = np.tile([sv.initial_value(prm) for sv in cls.state],
                         (stress.shape[0], 1)).reshape(stress.shape[0], len(cls.state))
@@ -125,6 +132,8 @@ def probe_stresses(E: float, ns: int) -> np.ndarray:
         dirs = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, -1.0, 0.0],
                          [0.0, 0.0, 1.0], [-1.0, -0.3, 0.4], [0.6, 0.4, 0.8],
                          [-0.2, -1.0, -0.5], [1.0, 1.0, 0.0]])
+        if ns == 4:  # plane strain: a sigma_zz of its own
+            dirs = np.column_stack([dirs, [-0.3, 0.3, -0.6, 0.0, -0.2, 0.5, -0.4, 0.6]])
     mags = E * np.array([1e-6, 1e-4, 1e-3, 3e-3, 1e-2])
     return np.concatenate([m * dirs for m in mags])
 
@@ -221,7 +230,7 @@ def _parameters(cls, parameters, fail):
 
 def _call_source(cls, prm, stress, state, fail):
     ns, n = stress.shape[1], stress.shape[0]
-    hyp = "uniaxial stress" if ns == 1 else "plane stress"
+    hyp = HYPOTHESIS_OF_SIZE.get(ns, f"{ns} components")
     try:
         out = cls.source(prm, stress.copy(), state.copy())
     except Exception as exc:
@@ -232,7 +241,7 @@ def _call_source(cls, prm, stress, state, fail):
     if ep.shape != (n, ns):
         fail(f"`source` returned eps_dot_vp of shape {ep.shape} in {hyp}, expected {(n, ns)} "
              f"(one engineering component per stress component: "
-             f"{'xx' if ns == 1 else 'xx, yy, gamma_xy'})")
+             f"{_COMPONENTS_OF_SIZE.get(ns, '')})")
     if qd.shape != (n, len(cls.state)):
         fail(f"`source` returned state rates of shape {qd.shape} in {hyp}, expected "
              f"{(n, len(cls.state))} (one column per declared state variable)")

@@ -61,7 +61,10 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
     if grad.shape[1] == 1:
         compact = grad[:, 0, :1]
     else:
-        compact = np.column_stack([grad[:, 0, 0], grad[:, 1, 1], grad[:, 0, 1] + grad[:, 1, 0]])
+        cols = [grad[:, 0, 0], grad[:, 1, 1], grad[:, 0, 1] + grad[:, 1, 0]]
+        if total_strain.shape[1] == 4:  # plane strain: eps_zz = 0 in both
+            cols.append(np.zeros(grad.shape[0]))
+        compact = np.column_stack(cols)
     e = compact - rv.interpolate(total_strain)
     # 1/2 sum_v V_v e . D e: the strain-energy quadrature with D for D^-1
     return patterns + strain(virtual_volume, elastic, e)

@@ -45,16 +45,18 @@ from .operators import csr_max
 from .scene import Scene
 
 
-def strain_rate(grad_v: np.ndarray) -> np.ndarray:
+def strain_rate(grad_v: np.ndarray, ns: int | None = None) -> np.ndarray:
     """Engineering strain rate from the velocity gradient ``grad_v[i, c, d] = dv_c/dx_d``.
 
-    1D: ``eps_dot = dv/dx``; 2D: ``(dvx/dx, dvy/dy, dvx/dy + dvy/dx)``.
+    1D: ``eps_dot = dv/dx``; 2D: ``(dvx/dx, dvy/dy, dvx/dy + dvy/dx)``, and
+    with ``ns = 4`` (plane strain) a fourth column eps_dot_zz = 0.
     """
     if grad_v.shape[1] == 1:
         return grad_v[:, 0, :1].copy()
-    return np.column_stack(
-        [grad_v[:, 0, 0], grad_v[:, 1, 1], grad_v[:, 0, 1] + grad_v[:, 1, 0]]
-    )
+    cols = [grad_v[:, 0, 0], grad_v[:, 1, 1], grad_v[:, 0, 1] + grad_v[:, 1, 0]]
+    if ns == 4:
+        cols.append(np.zeros(grad_v.shape[0]))
+    return np.column_stack(cols)
 
 
 def stress_divergence(grad_s: np.ndarray) -> np.ndarray:
@@ -231,7 +233,7 @@ class TaylorIntegrator:
         if kappa:  # the hourglass acceleration at t^n enters the half step too
             a_hg = self.hourglass.acceleration(displacement, kappa, self.wave_speed, sc.spacing)
             v_half += 0.5 * dt * sc.rv.interpolate(a_hg)
-        rate = strain_rate(g[:, :dim])
+        rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
         if model is not None:
@@ -243,7 +245,7 @@ class TaylorIntegrator:
         g = sc.vr.gradient(u_half)
         if self.numerics.boundary_closure:
             self.boundary.closed_gradient(t + 0.5 * dt, u_half, g)
-        rate = strain_rate(g[:, :dim])
+        rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         self.strain_rate = rate
         velocity += (dt / self.density) * stress_divergence(g[:, dim:])
         if kappa:

@@ -76,6 +76,18 @@ PROTOCOL_VERSION = 2
 #: the in-plane stress components, in the order of the stress arrays (the
 #: rows of the elastic matrix): uniaxial stress (1D) and plane stress (2D)
 STRESS_COMPONENTS = {1: ("xx",), 2: ("xx", "yy", "xy")}
+#: the stress components of each modelling hypothesis, in the order of the
+#: stress arrays: plane strain adds the out-of-plane ``zz`` after the in-plane
+#: ones, so that ``xx, yy, xy`` keep their columns in every 2D hypothesis
+HYPOTHESES = {"uniaxial_stress": ("xx",), "plane_stress": ("xx", "yy", "xy"),
+              "plane_strain": ("xx", "yy", "xy", "zz")}
+#: the hypothesis a dimension takes when none is named
+DEFAULT_HYPOTHESIS = {1: "uniaxial_stress", 2: "plane_stress"}
+
+
+def stress_components(dim: int, hypothesis: str | None = None) -> tuple[str, ...]:
+    """The stress components of ``hypothesis`` (default: the dimension's)."""
+    return HYPOTHESES[hypothesis or DEFAULT_HYPOTHESIS[dim]]
 
 _vec = types.float64[::1]
 #: the signature every pointwise kernel is compiled with (see above)
@@ -137,7 +149,7 @@ class ConstitutiveModel(Protocol):
     ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def elastic_matrix(E: float, nu: float, dim: int) -> np.ndarray:
+def elastic_matrix(E: float, nu: float, dim: int, hypothesis: str | None = None) -> np.ndarray:
     r"""Elastic matrix D mapping engineering strain to stress.
 
     1D (uniaxial stress): ``D = [E]``.
@@ -146,33 +158,56 @@ def elastic_matrix(E: float, nu: float, dim: int) -> np.ndarray:
 
     .. math:: D = \frac{E}{1-\nu^2}
         \begin{pmatrix}1&\nu&0\\ \nu&1&0\\ 0&0&(1-\nu)/2\end{pmatrix}
+
+    2D plane strain (eps_33 = 0, sigma_33 a field), strain and stress ordered
+    ``(xx, yy, xy, zz)``: the isotropic stiffness on those components, with
+    the Lamé constants lambda = E nu / ((1 + nu)(1 - 2 nu)), mu = E / (2 (1 + nu)):
+
+    .. math:: D = \begin{pmatrix}\lambda+2\mu&\lambda&0&\lambda\\
+        \lambda&\lambda+2\mu&0&\lambda\\ 0&0&\mu&0\\
+        \lambda&\lambda&0&\lambda+2\mu\end{pmatrix}
+
+    Its last column multiplies eps_zz, which the kinematics keep at zero: it
+    matters only through the viscoplastic strain rate, whose zz component
+    makes sigma_zz relax.
     """
-    if dim == 1:
+    hypothesis = hypothesis or DEFAULT_HYPOTHESIS.get(dim)
+    if hypothesis == "uniaxial_stress" and dim == 1:
         return np.array([[E]])
-    if dim == 2:
+    if hypothesis == "plane_stress" and dim == 2:
         c = E / (1.0 - nu**2)
         return c * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
-    raise ValueError(f"dim must be 1 or 2, got {dim}")
+    if hypothesis == "plane_strain" and dim == 2:
+        lam, mu = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), E / (2.0 * (1.0 + nu))
+        a = lam + 2.0 * mu
+        return np.array([[a, lam, 0.0, lam], [lam, a, 0.0, lam], [0.0, 0.0, mu, 0.0],
+                         [lam, lam, 0.0, a]])
+    raise ValueError(f"no hypothesis {hypothesis!r} in {dim}D")
 
 
-def wave_speed(E: float, nu: float, density: float, dim: int) -> float:
-    """Fastest wave speed: sqrt(E/rho) in a bar, sqrt(E/(rho (1-nu^2))) in plane stress."""
-    return float(np.sqrt(elastic_matrix(E, nu, dim)[0, 0] / density))
+def wave_speed(E: float, nu: float, density: float, dim: int,
+               hypothesis: str | None = None) -> float:
+    """Fastest wave speed: sqrt(E/rho) in a bar, sqrt(E/(rho (1-nu^2))) in
+    plane stress, sqrt((lambda + 2 mu)/rho) in plane strain."""
+    return float(np.sqrt(elastic_matrix(E, nu, dim, hypothesis)[0, 0] / density))
 
 
 # --- stress invariants shared by the models (tension-positive stress) ---------
 
 def tensor_components(stress: np.ndarray) -> np.ndarray:
-    """Full 3D components (xx, yy, zz, xy) of a 1D or plane-stress stress vector.
+    """Full 3D components (xx, yy, zz, xy) of a stress array of any hypothesis.
 
-    1D uniaxial stress: (sigma, 0, 0, 0).  Plane stress: (xx, yy, 0, xy).
+    1D uniaxial stress: (sigma, 0, 0, 0).  Plane stress (xx, yy, xy):
+    (xx, yy, 0, xy).  Plane strain (xx, yy, xy, zz): (xx, yy, zz, xy).
     """
     n = stress.shape[0]
     out = np.zeros((n, 4))
     out[:, 0] = stress[:, 0]
-    if stress.shape[1] == 3:
+    if stress.shape[1] >= 3:
         out[:, 1] = stress[:, 1]
         out[:, 3] = stress[:, 2]
+    if stress.shape[1] == 4:
+        out[:, 2] = stress[:, 3]
     return out
 
 
@@ -191,14 +226,19 @@ def invariants(stress: np.ndarray):
 
 
 def engineering_rate(rate4: np.ndarray, nstress: int) -> np.ndarray:
-    """In-plane engineering components of a tensor rate (xx, yy, zz, xy).
+    """The engineering components of a tensor rate (xx, yy, zz, xy) in the
+    order of a stress array of ``nstress`` components.
 
-    1D: ``(r_xx,)``; plane stress: ``(r_xx, r_yy, 2 r_xy)``.  The out-of-plane
-    component does not act on the in-plane stress (sigma_33 = 0).
+    1D: ``(r_xx,)``; plane stress: ``(r_xx, r_yy, 2 r_xy)``, where the
+    out-of-plane component does not act on the in-plane stress (sigma_33 =
+    0); plane strain: ``(r_xx, r_yy, 2 r_xy, r_zz)``.
     """
     if nstress == 1:
         return rate4[:, :1].copy()
-    return np.column_stack([rate4[:, 0], rate4[:, 1], 2.0 * rate4[:, 3]])
+    cols = [rate4[:, 0], rate4[:, 1], 2.0 * rate4[:, 3]]
+    if nstress == 4:
+        cols.append(rate4[:, 2])
+    return np.column_stack(cols)
 
 
 def equivalent_rate(rate4: np.ndarray) -> np.ndarray:

@@ -119,21 +119,27 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
 
 @numba.njit(cache=True)
 def _to_tensor(stress, sig4):
-    """In-plane stress -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); plane stress (xx, yy, 0, xy)."""
+    """Stress array -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); plane stress
+    (xx, yy, xy) -> (xx, yy, 0, xy); plane strain (xx, yy, xy, zz) -> (xx, yy, zz, xy)."""
     sig4[:] = 0.0
     sig4[0] = stress[0]
-    if stress.shape[0] == 3:
+    if stress.shape[0] >= 3:
         sig4[1] = stress[1]
         sig4[3] = stress[2]
+    if stress.shape[0] == 4:
+        sig4[2] = stress[3]
 
 
 @numba.njit(cache=True)
 def _plane(ns, j):
-    """Tensor component of in-plane component j, and the engineering factor."""
+    """Tensor component (of xx, yy, zz, xy) of component j of a stress array
+    of ns components, and the engineering factor of its strain."""
     if ns == 1:
         return 0, 1.0
     if j == 2:
         return 3, 2.0
+    if j == 3:
+        return 2, 1.0
     return j, 1.0
 
 
@@ -145,38 +151,32 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     material point, zero for the relaxation at frozen strain.
 
     Plane stress: sigma = (xx, yy, 0, xy), eps_eng = (e_xx, e_yy, 2 e_xy);
-    uniaxial stress: sigma = (xx, 0, 0, 0), eps_eng = e_xx."""
-    sig4[0] = y[0]
-    sig4[2] = 0.0
-    if ns == 3:
-        sig4[1] = y[1]
-        sig4[3] = y[2]
-    else:
-        sig4[1] = 0.0
-        sig4[3] = 0.0
+    plane strain: sigma = (xx, yy, zz, xy) from (xx, yy, xy, zz), eps_eng =
+    (e_xx, e_yy, 2 e_xy, e_zz); uniaxial stress: sigma = (xx, 0, 0, 0),
+    eps_eng = e_xx."""
+    sig4[:] = 0.0
+    for a in range(ns):
+        sig4[_plane(ns, a)[0]] = y[a]
     for k in range(nq):  # a contiguous copy: a slice would be copied on every call
         qv[k] = y[ns + k]
     active = kernel(prm, sig4, qv, ep4, qd, jac4, want_jac)
-    if ns == 3:
-        e0, e1, e2 = ep4[0], ep4[1], 2.0 * ep4[3]
-        for i in range(3):
-            f[i] = drive[i] - (stiff[i, 0] * e0 + stiff[i, 1] * e1 + stiff[i, 2] * e2)
-    else:
-        f[0] = drive[0] - stiff[0, 0] * ep4[0]
+    for i in range(ns):
+        acc = 0.0
+        for j in range(ns):
+            c, w = _plane(ns, j)
+            acc += stiff[i, j] * w * ep4[c]
+        f[i] = drive[i] - acc
     for k in range(nq):
         f[ns + k] = qd[k]
     if want_jac:
         for col in range(ns + nq):
-            if col < ns:
-                b = col if (ns == 1 or col < 2) else 3
-            else:
-                b = 4 + col - ns
-            if ns == 3:
-                d0, d1, d2 = jac4[0, b], jac4[1, b], 2.0 * jac4[3, b]
-                for i in range(3):
-                    jac[i, col] = -(stiff[i, 0] * d0 + stiff[i, 1] * d1 + stiff[i, 2] * d2)
-            else:
-                jac[0, col] = -stiff[0, 0] * jac4[0, b]
+            b = _plane(ns, col)[0] if col < ns else 4 + col - ns
+            for i in range(ns):
+                acc = 0.0
+                for j in range(ns):
+                    c, w = _plane(ns, j)
+                    acc += stiff[i, j] * w * jac4[c, b]
+                jac[i, col] = -acc
             for k in range(nq):
                 jac[ns + k, col] = jac4[4 + k, b]
     return active

@@ -77,7 +77,7 @@ def field_variables(sim, requested: list[str]) -> list[Variable]:
             out += [Variable(f"displacement_{a}", "m", f"displacement, {a} component",
                              lambda s, c=c: s.displacement[:, c]) for c, a in enumerate(AXES[:dim])]
         elif group == "stress":
-            comps = STRESS_COMPONENTS[dim]
+            comps = getattr(sim, "components", STRESS_COMPONENTS[dim])
             out += [Variable(f"stress_{k}", "Pa", f"Cauchy stress {k} (tension positive)",
                              lambda s, c=c: s.real.stress[:, c]) for c, k in enumerate(comps)]
         else:

@@ -15,7 +15,7 @@ from .boundary import compile_boundary
 from .case import Case
 from .loads import build_load
 from .integrator import StepOptions, TaylorIntegrator
-from .model import STRESS_COMPONENTS, elastic_matrix, wave_speed
+from .model import elastic_matrix, stress_components, wave_speed
 from .errors import OutputError
 
 
@@ -132,7 +132,11 @@ class Simulation:
         self.model = case.model
         self.parameters = p = case.parameters
         self.density = p.density
-        self.elastic = elastic_matrix(p.E, p.nu, dim)
+        #: ``uniaxial_stress``, ``plane_stress`` or ``plane_strain``, and the
+        #: stress components it carries, in the order of the stress arrays
+        self.hypothesis = case.hypothesis
+        self.components = stress_components(dim, self.hypothesis)
+        self.elastic = elastic_matrix(p.E, p.nu, dim, self.hypothesis)
         self.compliance = np.linalg.inv(self.elastic)
         specs: dict = {}
         for b in case.boundary:
@@ -141,7 +145,7 @@ class Simulation:
                 for comp, load in getattr(b, kind).items():
                     side[kind][comp] = build_load(load)
         self.boundary = compile_boundary(self.scene, specs)
-        self.wave_speed = wave_speed(p.E, p.nu, p.density, dim)
+        self.wave_speed = wave_speed(p.E, p.nu, p.density, dim, self.hypothesis)
         #: number of steps to reach time.end exactly with a uniform dt <= the requested one
         self.n_steps, self.dt = case.steps()
         #: Courant number of the step actually taken, c dt / spacing
@@ -159,7 +163,7 @@ class Simulation:
         )
         n = self.scene.real.n
         s0 = case.initial.stress
-        stress0 = [getattr(s0, c) for c in STRESS_COMPONENTS[dim]]
+        stress0 = [getattr(s0, c) for c in self.components]
         state0 = [sv.initial_value(p) for sv in self.model.state]
         self.real = RealParticles(
             x=self.scene.real.x,
@@ -232,7 +236,7 @@ class Simulation:
         r = self.real
         for name, field, limit, labels in (
             ("velocity", r.velocity, self._limits[0], "xy"),
-            ("stress", r.stress, self._limits[1], STRESS_COMPONENTS[self.scene.dim]),
+            ("stress", r.stress, self._limits[1], self.components),
             ("state", r.state, np.inf, [sv.name for sv in self.model.state]),
         ):
             k = first_bad(field, limit)  # catches NaN as well
