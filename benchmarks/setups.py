@@ -42,14 +42,16 @@ def boundary_set(name: str, dim: int) -> list[dict]:
 
 def elastic_case(dim: int, boundary: list[dict], n: int = 13, n_bar: int = 21,
                  cfl: float = 0.5, end: float = 1.0, force: bool = False,
-                 **numerics) -> tsph.Case:
+                 hypothesis: str | None = None, **numerics) -> tsph.Case:
     """Linear elastic, E = rho = 1, nu = 0.3, on a unit bar of ``n_bar``
-    particles (dim 1) or a unit square of ``n x n`` (dim 2).  ``force``
-    accepts a cfl or h_factor outside the stability map's range."""
+    particles (dim 1) or a unit square of ``n x n`` (dim 2; ``hypothesis``
+    plane stress, the default, or plane strain).  ``force`` accepts a cfl or
+    h_factor outside the stability map's range."""
     geometry = (
         {"kind": "bar", "length": 1.0, "n": n_bar}
         if dim == 1
-        else {"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": n, "ny": n}
+        else {"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": n, "ny": n,
+              "hypothesis": hypothesis or "plane_stress"}
     )
     data = dict(
         geometry=geometry,
@@ -94,26 +96,36 @@ def bar_pulse(n: int, cfl: float = 0.5, power: int = 2) -> float:
     return float(np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 0] - exact) ** 2)))
 
 
-def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5):
+def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5, hypothesis: str = "plane_stress",
+               power: int = 2):
     """Tall strip, symmetry planes left and right, pulse in v_y through the bottom.
 
-    Returns (L2 error of v_y, simulation)."""
-    c = np.sqrt(E / (RHO * (1 - NU**2)))
+    The front runs at the P-wave speed of the hypothesis: sqrt(E / (rho (1 -
+    nu^2))) in plane stress, sqrt((lambda + 2 mu) / rho) in plane strain.
+    ``power`` as in :func:`bar_pulse`.  Returns (L2 error of v_y, simulation)."""
+    from tsph_core.model import wave_speed
+
+    c = wave_speed(E, NU, RHO, 2, hypothesis)
     d = L / (ny - 1)
+    load = {"kind": "pulse", "value": V0, "duration": 0.2 * L / c}
+    if power != 2:
+        t = np.linspace(0.0, 0.2 * L / c, 10001)
+        load = {"kind": "table", "t": list(t) + [1e3], "values": list(pulse(c * t, power)) + [0.0]}
     case = tsph.Case(
-        geometry={"kind": "rectangle", "width": (nx - 1) * d, "height": L, "nx": nx, "ny": ny},
+        geometry={"kind": "rectangle", "width": (nx - 1) * d, "height": L, "nx": nx, "ny": ny,
+                  "hypothesis": hypothesis},
         material={"model": "linear_elastic", "density": RHO, "E": E, "nu": NU},
         time={"end": 0.6 * L / c, "cfl": cfl},
         boundary=[
             {"side": "left", "velocity": {"x": 0.0}},
             {"side": "right", "velocity": {"x": 0.0}},
-            {"side": "bottom", "velocity": {"x": 0.0, "y": {"kind": "pulse", "value": V0, "duration": 0.2 * L / c}}},
+            {"side": "bottom", "velocity": {"x": 0.0, "y": load}},
             {"side": "top", "velocity": {"x": 0.0, "y": 0.0}},
         ],
     )
     sim = tsph.Simulation(case)
     sim.advance()
-    exact = pulse(c * sim.time - sim.real.x[:, 1])
+    exact = pulse(c * sim.time - sim.real.x[:, 1], power)
     area = sim.real.volume.sum()
     err = np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 1] - exact) ** 2) / area * L)
     return float(err), sim

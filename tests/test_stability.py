@@ -21,11 +21,18 @@ def total(sim):
     return e["kinetic"] + e["strain"]
 
 
+#: (dimension, hypothesis): the bar, and the square in plane stress and in
+#: plane strain (issue 15, acceptance 2)
+SCENES = [(1, None), (2, "plane_stress"), (2, "plane_strain")]
+
+
 @pytest.mark.parametrize("cfl", [DEFAULT_CFL, LARGEST_CFL])
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
-@pytest.mark.parametrize("dim", [1, 2])
-def test_spectral_radius_at_most_one(dim, bset, cfl):
-    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl))
+@pytest.mark.parametrize("dim, hypothesis", SCENES)
+def test_spectral_radius_at_most_one(dim, hypothesis, bset, cfl):
+    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
+                                       hypothesis=hypothesis))
+    assert sim.real.stress.shape[1] == (4 if hypothesis == "plane_strain" else 2 * dim - 1)
     assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10
 
 
@@ -36,11 +43,14 @@ def _random_start(sim, rng):
     sim.boundary.impose(0.0, r.velocity, r.stress)
 
 
-@pytest.mark.parametrize("cfl", [DEFAULT_CFL, LARGEST_CFL])
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
-@pytest.mark.parametrize("dim", [1, 2])
-def test_energy_does_not_grow_in_20000_steps(dim, bset, cfl, rng):
-    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl))
+@pytest.mark.parametrize("dim, hypothesis, cfl", [
+    (dim, hyp, cfl) for dim, hyp in SCENES for cfl in (DEFAULT_CFL, LARGEST_CFL)
+    # plane strain at the largest Courant number only, the 2 s a run costs
+    if hyp != "plane_strain" or cfl == LARGEST_CFL])
+def test_energy_does_not_grow_in_20000_steps(dim, hypothesis, bset, cfl, rng):
+    sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
+                                       hypothesis=hypothesis))
     _random_start(sim, rng)
     e0 = total(sim)
     sim.step(20000)

@@ -51,3 +51,33 @@ def test_bar_velocity_step():
     assert abs(m["momentum_front"]) <= 1.5
     assert abs(m["half_front"]) <= 2.5
     assert 0.0 <= m["overshoot"] < 0.3
+
+
+def test_plane_wave_in_plane_strain():
+    """Issue 15, acceptance 1: a sin^4 pulse in plane strain runs at
+    c = sqrt((lambda + 2 mu) / rho) with sigma_yy = -rho c v and sigma_xx =
+    sigma_zz = nu / (1 - nu) sigma_yy (uniaxial strain), and the L2 error
+    converges at rate >= 1.9."""
+    ns = (201, 401, 801)
+    results = [waves.plane_wave(n, hypothesis="plane_strain", power=4) for n in ns]
+    errors = [e for e, _ in results]
+    assert errors[0] > errors[1] > errors[2]
+    assert rate(errors, ns) >= 1.9
+    _, sim = results[-1]
+    assert sim.components == ("xx", "yy", "xy", "zz")
+    lam = waves.E * waves.NU / ((1 + waves.NU) * (1 - 2 * waves.NU))
+    mu = waves.E / (2 * (1 + waves.NU))
+    c = np.sqrt((lam + 2 * mu) / waves.RHO)
+    assert abs(sim.wave_speed - c) < 1e-12 * c
+    y = sim.real.x[:, 1]
+    inside = (y > 0.4) & (y < 0.6)
+    vy = sim.real.velocity[inside, 1]
+    sxx, syy, szz = (sim.real.stress[inside, k] for k in (0, 1, 3))
+    scale = waves.RHO * c * waves.V0
+    np.testing.assert_allclose(syy, -waves.RHO * c * vy, atol=1e-3 * scale)
+    ratio = waves.NU / (1 - waves.NU)
+    np.testing.assert_allclose(sxx, ratio * syy, atol=1e-4 * scale)
+    np.testing.assert_allclose(szz, ratio * syy, atol=1e-4 * scale)
+    peak = y[inside][np.argmax(vy)]
+    assert abs(peak - (c * sim.time - 0.1)) < 2 * sim.scene.spacing
+    assert np.abs(sim.real.velocity[:, 0]).max() < 1e-3 * waves.V0
