@@ -50,12 +50,35 @@ def elastic(prm, n):
     return E / (1 - nu**2) * np.array([[1, nu, 0], [nu, 1, 0], [0, 0, (1 - nu) / 2]])
 
 
-def reference(flow, prm, strain_rate, t_end, stress0, state0, times):
+def plane_strain_tensor(sig):
+    """(xx, yy, xy, zz) -> the 3 x 3 stress tensor."""
+    t = tensor(sig[:3])
+    t[2, 2] = sig[3]
+    return t
+
+
+def reference(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strain=False):
+    """Radau on the stress ODE.  In plane strain (stress (xx, yy, xy, zz),
+    strain rate (eps_xx, eps_yy, gamma_xy) with eps_zz = 0) the rate is the
+    isotropic law on full tensors, sigma_dot = lambda tr(e) I + 2 mu e with
+    e = eps_dot - eps_dot_vp, not a component matrix."""
     rate = np.atleast_1d(np.asarray(strain_rate, float))
     n = rate.size
     D = elastic(prm, n)
+    E, nu = prm["E"], prm["nu"]
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    if plane_strain:
+        n = 4
+        total = np.zeros((3, 3))
+        total[0, 0], total[1, 1] = rate[0], rate[1]
+        total[0, 1] = total[1, 0] = rate[2] / 2
 
     def rhs(_, y):
+        if plane_strain:
+            eps, qdot = flow(plane_strain_tensor(y[:4]), y[4:], prm)
+            e = total - eps
+            sd = lam * np.trace(e) * I3 + 2 * mu * e
+            return np.concatenate([[sd[0, 0], sd[1, 1], sd[0, 1], sd[2, 2]], qdot])
         eps, qdot = flow(tensor(y[:n]), y[n:], prm)
         evp = np.array([eps[0, 0]]) if n == 1 else np.array([eps[0, 0], eps[1, 1], 2 * eps[0, 1]])
         return np.concatenate([D @ (rate - evp), qdot])

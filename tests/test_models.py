@@ -364,3 +364,71 @@ def test_point_command(capsys):
     assert "stress_xx" in out and "ebar_vp" in out
     assert main(["point", "perzyna_von_mises", "--strain-rate", "1", "--t-end", "1",
                  "--param", "E=stiff"]) == 2
+
+
+#: plane-strain paths (issue 15, acceptance 3): stress (xx, yy, xy, zz)
+PLANE_STRAIN_PATHS = [
+    ("perzyna_von_mises", "simple shear", VM, (0.0, 0.0, 0.01), 0.2, None),
+    ("perzyna_von_mises", "biaxial compression", VM, (-0.01, -0.01, 0.0), 0.2, None),
+    ("perzyna_cam_clay", "oedometric from p = pc0 / 2", CC, (0.0, -0.1, 0.0), 0.1,
+     (-3e5, -3e5, 0.0, -3e5)),
+    ("perzyna_cam_clay", "from the dry side to the wet", CC, (-0.02, -0.1, 0.0), 0.1,
+     (-1e5, -1.5e5, 0.0, -1e5)),
+]
+
+
+def _plane_strain_point(model, prm, rate, t_end, s0, hypothesis="plane_strain"):
+    ds = tsph.material_point(model, prm, rate, t_end, 1000, initial_stress=s0,
+                             hypothesis=hypothesis)
+    comps = [c for c in ("xx", "yy", "xy", "zz") if f"stress_{c}" in ds]
+    return ds, np.column_stack([ds[f"stress_{c}"].values for c in comps])
+
+
+@pytest.mark.parametrize("model, name, prm, rate, t_end, s0", PLANE_STRAIN_PATHS,
+                         ids=[f"{p[0]}-{p[1]}" for p in PLANE_STRAIN_PATHS])
+def test_plane_strain_paths_match_an_independent_radau_reference(model, name, prm, rate,
+                                                                 t_end, s0):
+    """The compiled material point in plane strain against Radau on the
+    isotropic law written with full tensors (tests/reference_models.py)."""
+    ds, s = _plane_strain_point(model, prm, rate, t_end, s0)
+    assert ds.attrs["hypothesis"] == "plane_strain" and "stress_zz" in ds
+    names = [sv.name for sv in registry.load(model).state]
+    q = np.column_stack([ds[n].values for n in names])
+    s_ref, q_ref = ref.reference(FLOWS[model], prm, rate, t_end,
+                                 np.zeros(4) if s0 is None else s0, q[0], ds.time.values,
+                                 plane_strain=True)
+    assert ds["ebar_vp"].values[-1] > 1e-4, "the path must reach the viscoplastic regime"
+    err_s = np.abs(s - s_ref).max() / np.abs(s_ref).max()
+    err_q = max(np.abs(q[:, k] - q_ref[:, k]).max() / np.abs(q_ref[:, k]).max()
+                for k in range(len(names)))
+    assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)
+
+
+def _p_q(ds):
+    zz = ds["stress_zz"].values if "stress_zz" in ds else 0.0
+    t = np.stack([ds["stress_xx"].values, ds["stress_yy"].values, zz + 0 * ds["stress_xx"].values])
+    p = -t.sum(axis=0) / 3
+    dev = t + p
+    q = np.sqrt(1.5 * ((dev**2).sum(axis=0) + 2 * ds["stress_xy"].values ** 2))
+    return p, q
+
+
+def test_plane_strain_reaches_the_wet_side_where_plane_stress_stays_dry():
+    """The same strain path from the same in-plane stress, p0 < pc0 / 2 (the
+    dry side): in plane strain sigma_zz builds up, the point yields at
+    p > pc / 2 with q / p < M and hardens (pc grows); in plane stress it
+    yields at q / p > M and softens."""
+    rate, s0 = (-0.02, -0.1, 0.0), (-1e5, -1.5e5, 0.0)
+    results = {}
+    for hyp, start in (("plane_strain", s0 + (-1e5,)), ("plane_stress", s0)):
+        ds, _ = _plane_strain_point("perzyna_cam_clay", CC, rate, 0.1, start, hyp)
+        p, q = _p_q(ds)
+        k = int(np.argmax(ds["ebar_vp"].values > 0))  # the first step above yield
+        assert k > 0 and p[0] < CC["pc0"] / 2
+        results[hyp] = (p[k], q[k], ds["pc"].values[k], ds["pc"].values[-1])
+    p, q, pc, pc_end = results["plane_strain"]
+    assert p > pc / 2 and q / p < CC["M"]  # wet side
+    assert pc_end > 1.01 * CC["pc0"]  # hardening
+    p, q, pc, pc_end = results["plane_stress"]
+    assert p < pc / 2 and q / p > CC["M"]  # dry side
+    assert pc_end < 0.995 * CC["pc0"]  # softening

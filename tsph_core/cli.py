@@ -288,16 +288,19 @@ def cmd_models(args) -> int:
 
 def cmd_point(args) -> int:
     from . import registry, source
-    from .model import STRESS_COMPONENTS
+    from .model import stress_components
     from .case import validation_message
     from .point import material_point
 
     params = {}
     model = args.model
+    hypothesis = args.hypothesis
     if args.case:  # the model and its parameters from a case file's [material]
         case = load(args.case)
         model = case.material.model
         params = case.parameters.model_dump(by_alias=True)
+        if hypothesis is None and case.hypothesis == "plane_strain":
+            hypothesis = "plane_strain"
     if not model:
         raise InputError("point: name a MODEL or give --case FILE")
     initial = list(args.initial_stress) if args.initial_stress else None
@@ -311,7 +314,7 @@ def cmd_point(args) -> int:
             raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]") from None
         if not sep:
             raise InputError(f"--stress {item!r}: expected COMPONENT=VALUE [Pa]")
-        names = list(STRESS_COMPONENTS[1 if len(args.strain_rate) == 1 else 2])
+        names = list(stress_components(1 if len(args.strain_rate) == 1 else 2, hypothesis))
         if key.strip() not in names:
             raise InputError(f"--stress {item!r}: components are {names}")
         initial = initial or [0.0] * len(names)
@@ -326,7 +329,7 @@ def cmd_point(args) -> int:
             raise InputError(f"--param {key}: {value!r} is not a number") from None
     try:
         ds = material_point(model, params, args.strain_rate, args.t_end, args.steps,
-                            initial_stress=initial, hold=tuple(hold))
+                            initial_stress=initial, hold=tuple(hold), hypothesis=hypothesis)
     except registry.ModelError as exc:
         raise InputError(str(exc)) from None
     except ValidationError as exc:
@@ -519,7 +522,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="eps_dot (1D) or eps_xx eps_yy gamma_xy (plane stress) [1/s]")
     p.add_argument("--t-end", type=float, required=True, help="end time [s]")
     p.add_argument("--steps", type=int, default=1000, help="equal output steps to t-end")
-    p.add_argument("--initial-stress", nargs="+", type=float, help="[Pa]")
+    p.add_argument("--initial-stress", nargs="+", type=float,
+                   help="[Pa]: xx (1D); xx yy xy (plane stress); xx yy xy zz (plane strain)")
+    p.add_argument("--hypothesis", choices=["plane_stress", "plane_strain"],
+                   help="2D: plane stress (default) or plane strain (eps_zz = 0, sigma_zz "
+                        "recorded); with --case, the case's")
     p.add_argument("-o", "--output", help="write the series as netCDF")
     p.set_defaults(func=cmd_point)
     p = sub.add_parser("schema", help="print the case file's JSON Schema")

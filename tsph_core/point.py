@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 
 from . import pointwise, registry, source
-from .model import STRESS_COMPONENTS, elastic_matrix
+from .model import elastic_matrix, stress_components
 
 #: local error tolerance of the compiled material point (scaled max norm of
 #: :func:`tsph_core.pointwise.relax_one`): every path of tests/test_models.py,
@@ -37,7 +37,7 @@ MAX_STEPS = 200_000
 def material_point(model, parameters, strain_rate, t_end, steps=1000,
                    initial_stress=None, initial_state=None,
                    substep_limit=source.SUBSTEP_LIMIT, rtol=None,
-                   backend="compiled", hold=()) -> xr.Dataset:
+                   backend="compiled", hold=(), hypothesis=None) -> xr.Dataset:
     """Integrate one material point to ``t_end`` in ``steps`` equal steps.
 
     ``model`` is a model class or its registered name; ``parameters`` a dict
@@ -53,6 +53,12 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     default :data:`tsph_core.source.POINT_RTOL`, the local tolerance where
     the source is integrated implicitly,
     :func:`tsph_core.source.adaptive_implicit`).
+
+    ``hypothesis`` is ``"plane_stress"`` (the default in 2D) or
+    ``"plane_strain"``: eps_zz = 0 and sigma_zz a stress component, so that
+    ``initial_stress`` is ``(xx, yy, xy, zz)`` and the result has
+    ``stress_zz``; the strain rate stays the in-plane ``(eps_xx, eps_yy,
+    gamma_xy)``.
 
     ``hold`` names stress components (``"xx"``, ``"yy"``, ``"xy"``) that are
     imposed instead of their strain rate (mixed control): they keep their
@@ -73,9 +79,14 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     if rate.size not in (1, 3):
         raise ValueError("strain_rate must be a number (1D) or (eps_xx, eps_yy, gamma_xy)")
     dim = 1 if rate.size == 1 else 2
+    if hypothesis == "plane_strain":
+        if dim != 2:
+            raise ValueError("plane strain needs the in-plane strain rate (eps_xx, eps_yy, "
+                             "gamma_xy)")
+        rate = np.append(rate, 0.0)  # eps_zz = 0
     ns = rate.size
-    elastic = elastic_matrix(prm.E, prm.nu, dim)
-    components = list(STRESS_COMPONENTS[dim])
+    elastic = elastic_matrix(prm.E, prm.nu, dim, hypothesis)
+    components = list(stress_components(dim, hypothesis))
     unknown = [c for c in hold if c not in components]
     if unknown:
         raise ValueError(f"no stress component {unknown[0]!r} to impose; components are "
@@ -106,14 +117,16 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
                                        substep_limit, source.POINT_RTOL if rtol is None else rtol)
     t = np.linspace(0.0, t_end, steps + 1)
     data = {f"stress_{c}": ("time", out_s[:, i], {"units": "Pa", "long_name": f"stress {c}"})
-            for i, c in enumerate(STRESS_COMPONENTS[dim])}
+            for i, c in enumerate(components)}
     for j, sv in enumerate(cls.state):
         data[sv.name] = ("time", out_q[:, j], {"units": sv.units, "long_name": sv.long_name})
     data["substeps"] = ("time", sub, {"units": "1", "long_name": "source substeps in the step"})
     return xr.Dataset(data, coords={"time": ("time", t, {"units": "s"})},
                       attrs={"model": cls.name, "parameters": prm.model_dump_json(by_alias=True),
                              "strain_rate": rate[0].tolist(), "held": ",".join(hold),
-                             "backend": used})
+                             "backend": used,
+                             "hypothesis": hypothesis or ("uniaxial_stress" if dim == 1
+                                                          else "plane_stress")})
 
 
 def _compiled(cls, prm, elastic, rate, stress, state, dt, steps, rtol):
