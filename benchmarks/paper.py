@@ -62,7 +62,8 @@ def main():
         wall = wall_time(tree)  # from the file's start and end stamps (1 s resolution)
         bands = bands_of_result(path)
         h = tree["history"].ds
-        balance = float((h.kinetic_energy + h.strain_energy + h.vp_dissipation)[-1]
+        balance = float((h.kinetic_energy + h.strain_energy - h.strain_energy[0]
+                         + h.vp_dissipation)[-1]
                         / h.external_work[-1])
         spacing = (0.5 if name == "half" else 1.0) / (n - 1)
         print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, spacing {spacing:.4g} m, "

@@ -149,3 +149,32 @@ def test_stable_at_the_largest_cfl_coarse():
 ])
 def test_stiffer_sources_and_other_steps_stay_stable(nx, gamma, n_exp, cfl, target):
     _check_stable_and_balanced(_soil_variant(nx, gamma, n_exp, cfl), target)
+
+
+def test_the_soil_sample_in_plane_strain(tmp_path):
+    """Issue 15, acceptance 5: examples/soil_half_plane_strain.toml runs to
+    0.1 s, its energy balance closes within 5 %, sigma_zz is a compressive
+    field of its own, and tsph bands finds the two bands of the half sample
+    at 40-50 degrees."""
+    from tsph_core.bands import bands_of_result
+    from tsph_core.cli import main
+
+    case = tsph.load_case(ROOT / "examples" / "soil_half_plane_strain.toml")
+    assert case.hypothesis == "plane_strain"
+    out = tmp_path / "plane_strain.nc"
+    sim = tsph.Simulation(case)
+    tree = sim.run(out)
+    assert tree.attrs["status"] == "completed" and sim.time == pytest.approx(0.1)
+    assert abs(sim.balance() - 1.0) < 0.05
+    f = tree["fields"].ds.isel(time=-1)
+    zz = f["stress_zz"].values
+    elastic_zz = case.parameters.nu * (f["stress_xx"].values + f["stress_yy"].values)
+    assert np.median(zz) < -1e5  # sigma_zz builds up in compression
+    # and, where the soil flows, departs from its elastic value nu (sxx + syy)
+    flowing = f["ebar_vp"].values > 0.05
+    assert np.abs(zz - elastic_zz)[flowing].max() > 1e4
+    tree.close()
+    bands = bands_of_result(out)
+    assert len(bands) == 2
+    assert all(40.0 < b.inclination_deg < 50.0 for b in bands)
+    assert main(["bands", str(out)]) == 0

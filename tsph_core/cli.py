@@ -179,11 +179,10 @@ def cmd_run(args) -> int:
     bar.close()
     wall = _time.perf_counter() - t0
     if not args.quiet:
-        e = sim.energy()
-        stored = e["kinetic"] + e["strain"] + sim.vp_dissipation
-        balance = stored / e["external_work"] if e["external_work"] else float("nan")
+        initial = " - initial strain" if sim.initial_strain_energy else ""
         print(f"wrote {out}: {wall:.2f} s wall, {sim.n_steps * sim.real.n / wall:.3g} "
-              f"particle-steps/s; (kinetic + strain + dissipated) / external work = {balance:.4f}")
+              f"particle-steps/s; (kinetic + strain{initial} + dissipated) / external work = "
+              f"{sim.balance():.4f}")
     _warn_spurious(sim)
     return 0
 
@@ -237,7 +236,8 @@ def cmd_check(args) -> int:
     shape = f"bar, L = {g.length} m" if g.kind == "bar" else (
         f"rectangle {g.width} m x {g.height} m, {g.nx} x {g.ny}")
     print(f"{args.case}: valid")
-    print(f"  geometry   {shape}; spacing {sim.scene.spacing:.4g} m, h = {sim.scene.h:.4g} m")
+    print(f"  geometry   {shape}, {sim.hypothesis.replace('_', ' ')}; spacing "
+          f"{sim.scene.spacing:.4g} m, h = {sim.scene.h:.4g} m")
     print(f"  particles  {sim.real.n} real, {sim.scene.virtual.n} virtual")
     print(f"  time       end {case.time.end:g} s, dt = {sim.dt:.4g} s, {sim.n_steps} steps "
           f"(wave speed {sim.wave_speed:.4g} m/s)")

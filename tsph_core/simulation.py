@@ -190,6 +190,16 @@ class Simulation:
         self.external_work = 0.0
         self.boundary.impose(0.0, self.real.velocity, self.real.stress)
         self._power = self.boundary.external_power(self.real.velocity, self.real.stress)
+        #: the strain energy of the initial stress, which no external work paid
+        #: for: the energy balance is (K + U - U0 + D) / W (:meth:`balance`)
+        self.initial_strain_energy = self.energy()["strain"]
+
+    def balance(self) -> float:
+        """``(kinetic + strain - initial strain + dissipated) / external work``:
+        1 for an exact scheme (NaN before any work is done)."""
+        e = self.energy()
+        stored = e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
+        return stored / e["external_work"] if e["external_work"] else float("nan")
 
     def step(self, k: int = 1) -> None:
         """Advance ``k`` steps of size ``dt``.
