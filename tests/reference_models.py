@@ -57,7 +57,8 @@ def plane_strain_tensor(sig):
     return t
 
 
-def reference(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strain=False):
+def reference(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strain=False,
+              uniaxial_strain=False):
     """Radau on the stress ODE.  In plane strain (stress (xx, yy, xy, zz),
     strain rate (eps_xx, eps_yy, gamma_xy) with eps_zz = 0) the rate is the
     isotropic law on full tensors, sigma_dot = lambda tr(e) I + 2 mu e with
@@ -72,8 +73,17 @@ def reference(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strai
         total = np.zeros((3, 3))
         total[0, 0], total[1, 1] = rate[0], rate[1]
         total[0, 1] = total[1, 0] = rate[2] / 2
+    if uniaxial_strain:  # stress (xx, lateral), strain rate diag(eps_xx, 0, 0)
+        n = 2
+        total = np.zeros((3, 3))
+        total[0, 0] = rate[0]
 
     def rhs(_, y):
+        if uniaxial_strain:
+            eps, qdot = flow(np.diag([y[0], y[1], y[1]]), y[2:], prm)
+            e = total - eps
+            sd = lam * np.trace(e) * I3 + 2 * mu * e
+            return np.concatenate([[sd[0, 0], sd[1, 1]], qdot])
         if plane_strain:
             eps, qdot = flow(plane_strain_tensor(y[:4]), y[4:], prm)
             e = total - eps

@@ -432,3 +432,22 @@ def test_plane_strain_reaches_the_wet_side_where_plane_stress_stays_dry():
     p, q, pc, pc_end = results["plane_stress"]
     assert p < pc / 2 and q / p > CC["M"]  # dry side
     assert pc_end < 0.995 * CC["pc0"]  # softening
+
+
+@pytest.mark.parametrize("model, prm, rate, t_end", [
+    ("perzyna_von_mises", VM, -0.01, 0.2), ("perzyna_cam_clay", CC, -0.1, 0.1)])
+def test_uniaxial_strain_paths_match_an_independent_radau_reference(model, prm, rate, t_end):
+    """Uniaxial strain (eps_yy = eps_zz = 0), stress (xx, lateral), against
+    Radau on the isotropic law with full tensors."""
+    ds = tsph.material_point(model, prm, rate, t_end, 1000, hypothesis="uniaxial_strain")
+    assert ds.attrs["hypothesis"] == "uniaxial_strain"
+    s = np.column_stack([ds["stress_xx"].values, ds["stress_yy"].values])
+    names = [sv.name for sv in registry.load(model).state]
+    q = np.column_stack([ds[n].values for n in names])
+    s_ref, q_ref = ref.reference(FLOWS[model], prm, rate, t_end, np.zeros(2), q[0],
+                                 ds.time.values, uniaxial_strain=True)
+    assert ds["ebar_vp"].values[-1] > 1e-4
+    err_s = np.abs(s - s_ref).max() / np.abs(s_ref).max()
+    err_q = max(np.abs(q[:, k] - q_ref[:, k]).max() / np.abs(q_ref[:, k]).max()
+                for k in range(len(names)))
+    assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)

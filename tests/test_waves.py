@@ -4,6 +4,8 @@ import pytest
 
 import setups as waves
 
+import tsph_core as tsph
+
 
 def rate(errors, ns):
     """Observed order between the coarsest and finest resolutions."""
@@ -81,3 +83,55 @@ def test_plane_wave_in_plane_strain():
     peak = y[inside][np.argmax(vy)]
     assert abs(peak - (c * sim.time - 0.1)) < 2 * sim.scene.spacing
     assert np.abs(sim.real.velocity[:, 0]).max() < 1e-3 * waves.V0
+
+
+def _uniaxial_strain_step(material, n=401, end=0.5):
+    """A bar in uniaxial strain (a plate struck face-on), E = rho = 1,
+    nu = 0.3, its left end pushed in at V = 1."""
+    case = tsph.Case(
+        geometry={"kind": "bar", "length": 1.0, "n": n, "hypothesis": "uniaxial_strain"},
+        material={"density": 1.0, "E": 1.0, "nu": 0.3, **material}, time={"end": end},
+        boundary=[{"side": "left", "velocity": {"x": 1.0}}])
+    sim = tsph.Simulation(case)
+    sim.advance()
+    return sim
+
+
+NU = 0.3
+LAME = (NU / ((1 + NU) * (1 - 2 * NU)), 1 / (2 * (1 + NU)))  # lambda, mu at E = 1
+
+
+def test_uniaxial_strain_step_plateau():
+    """Issue 15, acceptance 4: the plateau is sigma = -rho c_p V with
+    c_p = sqrt((lambda + 2 mu) / rho), and the lateral stress is
+    nu / (1 - nu) of it."""
+    sim = _uniaxial_strain_step({"model": "linear_elastic"})
+    lam, mu = LAME
+    cp = np.sqrt(lam + 2 * mu)
+    assert sim.components == ("xx", "yy") and abs(sim.wave_speed - cp) < 1e-12
+    x, sxx, lateral = sim.real.x[:, 0], sim.real.stress[:, 0], sim.real.stress[:, 1]
+    plateau = x <= 0.5 * cp * sim.time
+    assert np.abs(sxx[plateau] / -cp - 1).max() < 0.01
+    np.testing.assert_allclose(lateral[plateau], NU / (1 - NU) * sxx[plateau], rtol=1e-12)
+
+
+def test_uniaxial_strain_von_mises_elastic_precursor_at_the_hugoniot_elastic_limit():
+    """Von Mises in uniaxial strain, nearly rate-independent (gamma = 1000):
+    an elastic precursor at c_p carries the Hugoniot elastic limit
+    sigma_HEL = (1 - nu) / (1 - 2 nu) sigma_y ahead of the plastic wave,
+    which runs at the bulk speed sqrt(K / rho), K = lambda + 2 mu / 3."""
+    sy = 0.2
+    sim = _uniaxial_strain_step({"model": "perzyna_von_mises", "sigma_y0": sy,
+                                 "sigma_y_min": sy, "H": 0.0, "gamma": 1000.0, "N": 1.0})
+    lam, mu = LAME
+    cp, cb, t = np.sqrt(lam + 2 * mu), np.sqrt(lam + 2 * mu / 3), sim.time
+    hel = (1 - NU) / (1 - 2 * NU) * sy
+    x, sxx = sim.real.x[:, 0], sim.real.stress[:, 0]
+    precursor = (x > cb * t + 0.4 * (cp - cb) * t) & (x < cp * t - 0.3 * (cp - cb) * t)
+    assert precursor.sum() >= 10
+    # the overstress of Perzyna at gamma = 1000 keeps it 2-3 % above the limit
+    assert np.all(np.abs(sxx[precursor] / -hel - 1) < 0.04)
+    # ahead of the precursor the bar is at rest; behind the plastic wave the
+    # stress is well beyond the limit
+    assert np.abs(sxx[x > cp * t + 0.1]).max() < 1e-2 * hel  # beyond the dispersive toe
+    assert sxx[x < 0.8 * cb * t].max() < -2 * hel

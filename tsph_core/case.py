@@ -57,11 +57,15 @@ class _Strict(BaseModel):
 
 
 class BarGeometry(_Strict):
-    """1D bar on [0, length], uniaxial stress."""
+    """1D bar on [0, length], in uniaxial stress or uniaxial strain."""
 
     kind: Literal["bar"]
     length: Real = Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1], description="bar length [m]")
     n: Count = Field(ge=3, description="number of real particles, ends included")
+    hypothesis: Literal["uniaxial_stress", "uniaxial_strain"] = Field(
+        "uniaxial_stress", description="uniaxial stress (a slender bar) or uniaxial strain "
+                                       "(eps_yy = eps_zz = 0, a plate under impact; the "
+                                       "lateral sigma_yy = sigma_zz recorded as stress_yy)")
 
 
 class RectangleGeometry(_Strict):
@@ -262,15 +266,17 @@ class Case(_Strict):
         try:  # the contract's probe, with this case's parameters
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                contract.probe(cls, self._parameters, sizes=(1, 3, 4)
-                               if self.hypothesis == "plane_strain" else (1, 3))
+                extra = {"plane_strain": (4,), "uniaxial_strain": (2,)}.get(self.hypothesis, ())
+                contract.probe(cls, self._parameters, sizes=(1, 3) + extra)
         except contract.ModelContractError as exc:
             raise ValueError(f"material.model: {exc}") from None
         self._model = cls
         bar = self.geometry.kind == "bar"
         sides = ("left", "right") if bar else ("left", "right", "bottom", "top")
-        if bar and (self.initial.stress.yy or self.initial.stress.xy):
-            raise ValueError("initial.stress: a bar has only the component xx")
+        lateral = self.hypothesis == "uniaxial_strain"
+        if bar and (self.initial.stress.xy or (self.initial.stress.yy and not lateral)):
+            raise ValueError("initial.stress: a bar has only the component xx (and yy, the "
+                             "lateral stress, in uniaxial strain)")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
                              "(geometry.hypothesis = \"plane_strain\")")
@@ -327,9 +333,9 @@ class Case(_Strict):
 
     @property
     def hypothesis(self) -> str:
-        """``uniaxial_stress`` (a bar), ``plane_stress`` or ``plane_strain``."""
-        g = self.geometry
-        return "uniaxial_stress" if g.kind == "bar" else g.hypothesis
+        """``uniaxial_stress`` or ``uniaxial_strain`` (a bar), ``plane_stress``
+        or ``plane_strain``."""
+        return self.geometry.hypothesis
 
     def wave_speed(self) -> float:
         """Fastest elastic wave speed of the material in this geometry [m/s]."""

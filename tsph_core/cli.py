@@ -299,8 +299,8 @@ def cmd_point(args) -> int:
         case = load(args.case)
         model = case.material.model
         params = case.parameters.model_dump(by_alias=True)
-        if hypothesis is None and case.hypothesis == "plane_strain":
-            hypothesis = "plane_strain"
+        if hypothesis is None and case.hypothesis in ("plane_strain", "uniaxial_strain"):
+            hypothesis = case.hypothesis
     if not model:
         raise InputError("point: name a MODEL or give --case FILE")
     initial = list(args.initial_stress) if args.initial_stress else None
@@ -523,9 +523,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, required=True, help="end time [s]")
     p.add_argument("--steps", type=int, default=1000, help="equal output steps to t-end")
     p.add_argument("--initial-stress", nargs="+", type=float,
-                   help="[Pa]: xx (1D); xx yy xy (plane stress); xx yy xy zz (plane strain)")
-    p.add_argument("--hypothesis", choices=["plane_stress", "plane_strain"],
-                   help="2D: plane stress (default) or plane strain (eps_zz = 0, sigma_zz "
+                   help="[Pa]: xx (1D); xx yy (uniaxial strain, yy the lateral); xx yy xy "
+                        "(plane stress); xx yy xy zz (plane strain)")
+    p.add_argument("--hypothesis", choices=["uniaxial_strain", "plane_stress", "plane_strain"],
+                   help="1D: uniaxial strain (eps_yy = eps_zz = 0; default uniaxial stress); "
+                        "2D: plane stress (default) or plane strain (eps_zz = 0, sigma_zz "
                         "recorded); with --case, the case's")
     p.add_argument("-o", "--output", help="write the series as netCDF")
     p.set_defaults(func=cmd_point)

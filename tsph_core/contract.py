@@ -88,14 +88,16 @@ def check_model(cls, parameters=None, origin: str | None = None) -> None:
 
 
 #: the stress-array sizes of the hypotheses, and their names
-HYPOTHESIS_OF_SIZE = {1: "uniaxial stress", 3: "plane stress", 4: "plane strain"}
-_COMPONENTS_OF_SIZE = {1: "xx", 3: "xx, yy, gamma_xy", 4: "xx, yy, gamma_xy, zz"}
+HYPOTHESIS_OF_SIZE = {1: "uniaxial stress", 2: "uniaxial strain", 3: "plane stress",
+                      4: "plane strain"}
+_COMPONENTS_OF_SIZE = {1: "xx", 2: "xx, yy + zz", 3: "xx, yy, gamma_xy",
+                       4: "xx, yy, gamma_xy, zz"}
 
 
 def probe(cls, parameters, origin: str | None = None, sizes=(1, 3)) -> None:
     """The probe of item 3 of the contract, with the given parameters, in the
     hypotheses of stress-array ``sizes`` (1 uniaxial stress, 3 plane stress,
-    4 plane strain: a case in plane strain adds 4)."""
+    4 plane strain, 2 uniaxial strain: a case in either adds its own)."""
     where = f" ({origin})" if origin else ""
     label = f"model {cls.name!r}{where}"
 
@@ -128,6 +130,9 @@ def probe_stresses(E: float, ns: int) -> np.ndarray:
     """40 probe stresses [Pa]: 8 directions x 5 magnitudes, 1e-6 E to 1e-2 E."""
     if ns == 1:
         dirs = np.array([[-1.0], [1.0], [-0.25], [0.25], [-0.5], [0.5], [-2.0], [2.0]])
+    elif ns == 2:  # uniaxial strain: (xx, lateral)
+        dirs = np.array([[-1.0, -0.4], [1.0, 0.4], [-1.0, 0.0], [0.0, -1.0], [-0.3, -1.0],
+                         [0.5, -0.5], [-2.0, -0.5], [1.0, 1.0]])
     else:
         dirs = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, -1.0, 0.0],
                          [0.0, 0.0, 1.0], [-1.0, -0.3, 0.4], [0.6, 0.4, 0.8],

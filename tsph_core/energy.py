@@ -60,6 +60,8 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
     grad = rv.gradient(displacement)  # (n_virtual, dim, dim): du_c / dx_d
     if grad.shape[1] == 1:
         compact = grad[:, 0, :1]
+        if total_strain.shape[1] == 2:  # uniaxial strain: the lateral strain is 0
+            compact = np.column_stack([compact[:, 0], np.zeros(grad.shape[0])])
     else:
         cols = [grad[:, 0, 0], grad[:, 1, 1], grad[:, 0, 1] + grad[:, 1, 0]]
         if total_strain.shape[1] == 4:  # plane strain: eps_zz = 0 in both

@@ -51,8 +51,9 @@ def strain_rate(grad_v: np.ndarray, ns: int | None = None) -> np.ndarray:
     1D: ``eps_dot = dv/dx``; 2D: ``(dvx/dx, dvy/dy, dvx/dy + dvy/dx)``, and
     with ``ns = 4`` (plane strain) a fourth column eps_dot_zz = 0.
     """
-    if grad_v.shape[1] == 1:
-        return grad_v[:, 0, :1].copy()
+    if grad_v.shape[1] == 1:  # with ns = 2 (uniaxial strain) a lateral rate g = 0
+        return grad_v[:, 0, :1].copy() if ns != 2 else \
+            np.column_stack([grad_v[:, 0, 0], np.zeros(grad_v.shape[0])])
     cols = [grad_v[:, 0, 0], grad_v[:, 1, 1], grad_v[:, 0, 1] + grad_v[:, 1, 0]]
     if ns == 4:
         cols.append(np.zeros(grad_v.shape[0]))

@@ -79,8 +79,10 @@ STRESS_COMPONENTS = {1: ("xx",), 2: ("xx", "yy", "xy")}
 #: the stress components of each modelling hypothesis, in the order of the
 #: stress arrays: plane strain adds the out-of-plane ``zz`` after the in-plane
 #: ones, so that ``xx, yy, xy`` keep their columns in every 2D hypothesis
-HYPOTHESES = {"uniaxial_stress": ("xx",), "plane_stress": ("xx", "yy", "xy"),
-              "plane_strain": ("xx", "yy", "xy", "zz")}
+#: uniaxial strain (1D, eps_yy = eps_zz = 0) carries the lateral stress
+#: sigma_yy = sigma_zz as ``yy``
+HYPOTHESES = {"uniaxial_stress": ("xx",), "uniaxial_strain": ("xx", "yy"),
+              "plane_stress": ("xx", "yy", "xy"), "plane_strain": ("xx", "yy", "xy", "zz")}
 #: the hypothesis a dimension takes when none is named
 DEFAULT_HYPOTHESIS = {1: "uniaxial_stress", 2: "plane_stress"}
 
@@ -170,15 +172,23 @@ def elastic_matrix(E: float, nu: float, dim: int, hypothesis: str | None = None)
     Its last column multiplies eps_zz, which the kinematics keep at zero: it
     matters only through the viscoplastic strain rate, whose zz component
     makes sigma_zz relax.
+
+    1D uniaxial strain (eps_yy = eps_zz = 0, the shock-physics setting):
+    stress ``(xx, l)`` with the lateral sigma_yy = sigma_zz = l, strain
+    ``(eps_xx, g)`` with g = eps_yy + eps_zz, work-conjugate to l:
+
+    .. math:: D = \begin{pmatrix}\lambda+2\mu&\lambda\\ \lambda&\lambda+\mu\end{pmatrix}
     """
     hypothesis = hypothesis or DEFAULT_HYPOTHESIS.get(dim)
+    lam, mu = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), E / (2.0 * (1.0 + nu))
     if hypothesis == "uniaxial_stress" and dim == 1:
         return np.array([[E]])
+    if hypothesis == "uniaxial_strain" and dim == 1:
+        return np.array([[lam + 2.0 * mu, lam], [lam, lam + mu]])
     if hypothesis == "plane_stress" and dim == 2:
         c = E / (1.0 - nu**2)
         return c * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
     if hypothesis == "plane_strain" and dim == 2:
-        lam, mu = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), E / (2.0 * (1.0 + nu))
         a = lam + 2.0 * mu
         return np.array([[a, lam, 0.0, lam], [lam, a, 0.0, lam], [0.0, 0.0, mu, 0.0],
                          [lam, lam, 0.0, a]])
@@ -187,8 +197,9 @@ def elastic_matrix(E: float, nu: float, dim: int, hypothesis: str | None = None)
 
 def wave_speed(E: float, nu: float, density: float, dim: int,
                hypothesis: str | None = None) -> float:
-    """Fastest wave speed: sqrt(E/rho) in a bar, sqrt(E/(rho (1-nu^2))) in
-    plane stress, sqrt((lambda + 2 mu)/rho) in plane strain."""
+    """Fastest wave speed: sqrt(E/rho) in uniaxial stress, sqrt(E/(rho
+    (1-nu^2))) in plane stress, sqrt((lambda + 2 mu)/rho) in plane and in
+    uniaxial strain."""
     return float(np.sqrt(elastic_matrix(E, nu, dim, hypothesis)[0, 0] / density))
 
 
@@ -197,12 +208,15 @@ def wave_speed(E: float, nu: float, density: float, dim: int,
 def tensor_components(stress: np.ndarray) -> np.ndarray:
     """Full 3D components (xx, yy, zz, xy) of a stress array of any hypothesis.
 
-    1D uniaxial stress: (sigma, 0, 0, 0).  Plane stress (xx, yy, xy):
-    (xx, yy, 0, xy).  Plane strain (xx, yy, xy, zz): (xx, yy, zz, xy).
+    1D uniaxial stress: (sigma, 0, 0, 0).  Uniaxial strain (xx, l): (xx, l,
+    l, 0).  Plane stress (xx, yy, xy): (xx, yy, 0, xy).  Plane strain
+    (xx, yy, xy, zz): (xx, yy, zz, xy).
     """
     n = stress.shape[0]
     out = np.zeros((n, 4))
     out[:, 0] = stress[:, 0]
+    if stress.shape[1] == 2:
+        out[:, 1] = out[:, 2] = stress[:, 1]
     if stress.shape[1] >= 3:
         out[:, 1] = stress[:, 1]
         out[:, 3] = stress[:, 2]
@@ -229,12 +243,15 @@ def engineering_rate(rate4: np.ndarray, nstress: int) -> np.ndarray:
     """The engineering components of a tensor rate (xx, yy, zz, xy) in the
     order of a stress array of ``nstress`` components.
 
-    1D: ``(r_xx,)``; plane stress: ``(r_xx, r_yy, 2 r_xy)``, where the
+    1D: ``(r_xx,)``, and in uniaxial strain ``(r_xx, r_yy + r_zz)``, the
+    conjugate of the lateral stress; plane stress: ``(r_xx, r_yy, 2 r_xy)``, where the
     out-of-plane component does not act on the in-plane stress (sigma_33 =
     0); plane strain: ``(r_xx, r_yy, 2 r_xy, r_zz)``.
     """
     if nstress == 1:
         return rate4[:, :1].copy()
+    if nstress == 2:  # uniaxial strain: (r_xx, r_yy + r_zz)
+        return np.column_stack([rate4[:, 0], rate4[:, 1] + rate4[:, 2]])
     cols = [rate4[:, 0], rate4[:, 1], 2.0 * rate4[:, 3]]
     if nstress == 4:
         cols.append(rate4[:, 2])

@@ -54,7 +54,9 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
     the source is integrated implicitly,
     :func:`tsph_core.source.adaptive_implicit`).
 
-    ``hypothesis`` is ``"plane_stress"`` (the default in 2D) or
+    ``hypothesis`` ``"uniaxial_strain"`` in 1D has eps_yy = eps_zz = 0 and
+    the lateral stress ``yy`` (= zz); ``initial_stress`` is then ``(xx, yy)``.
+    In 2D it is ``"plane_stress"`` (the default) or
     ``"plane_strain"``: eps_zz = 0 and sigma_zz a stress component, so that
     ``initial_stress`` is ``(xx, yy, xy, zz)`` and the result has
     ``stress_zz``; the strain rate stays the in-plane ``(eps_xx, eps_yy,
@@ -84,6 +86,10 @@ def material_point(model, parameters, strain_rate, t_end, steps=1000,
             raise ValueError("plane strain needs the in-plane strain rate (eps_xx, eps_yy, "
                              "gamma_xy)")
         rate = np.append(rate, 0.0)  # eps_zz = 0
+    elif hypothesis == "uniaxial_strain":
+        if dim != 1:
+            raise ValueError("uniaxial strain needs one strain rate, eps_xx")
+        rate = np.append(rate, 0.0)  # eps_yy + eps_zz = 0
     ns = rate.size
     elastic = elastic_matrix(prm.E, prm.nu, dim, hypothesis)
     components = list(stress_components(dim, hypothesis))

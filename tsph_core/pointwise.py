@@ -119,10 +119,13 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
 
 @numba.njit(cache=True)
 def _to_tensor(stress, sig4):
-    """Stress array -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); plane stress
+    """Stress array -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); uniaxial strain
+    (xx, l) -> (xx, l, l, 0); plane stress
     (xx, yy, xy) -> (xx, yy, 0, xy); plane strain (xx, yy, xy, zz) -> (xx, yy, zz, xy)."""
     sig4[:] = 0.0
     sig4[0] = stress[0]
+    if stress.shape[0] == 2:  # uniaxial strain: the lateral stress on yy and zz
+        sig4[1] = sig4[2] = stress[1]
     if stress.shape[0] >= 3:
         sig4[1] = stress[1]
         sig4[3] = stress[2]
@@ -144,6 +147,17 @@ def _plane(ns, j):
 
 
 @numba.njit(cache=True)
+def _rate_of(ns, j, r4):
+    """Engineering component j (of a stress array of ns components) of the
+    tensor rate ``r4`` (xx, yy, zz, xy): uniaxial strain's lateral component
+    is r_yy + r_zz, the conjugate of the lateral stress."""
+    if ns == 2 and j == 1:
+        return r4[1] + r4[2]
+    c, w = _plane(ns, j)
+    return w * r4[c]
+
+
+@numba.njit(cache=True)
 def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
     """f = (drive - D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
 
@@ -153,32 +167,39 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     Plane stress: sigma = (xx, yy, 0, xy), eps_eng = (e_xx, e_yy, 2 e_xy);
     plane strain: sigma = (xx, yy, zz, xy) from (xx, yy, xy, zz), eps_eng =
     (e_xx, e_yy, 2 e_xy, e_zz); uniaxial stress: sigma = (xx, 0, 0, 0),
-    eps_eng = e_xx."""
+    eps_eng = e_xx; uniaxial strain: sigma = (xx, l, l, 0) from (xx, l),
+    eps_eng = (e_xx, e_yy + e_zz)."""
     sig4[:] = 0.0
     for a in range(ns):
         sig4[_plane(ns, a)[0]] = y[a]
+    if ns == 2:
+        sig4[2] = y[1]
     for k in range(nq):  # a contiguous copy: a slice would be copied on every call
         qv[k] = y[ns + k]
     active = kernel(prm, sig4, qv, ep4, qd, jac4, want_jac)
     for i in range(ns):
         acc = 0.0
         for j in range(ns):
-            c, w = _plane(ns, j)
-            acc += stiff[i, j] * w * ep4[c]
+            acc += stiff[i, j] * _rate_of(ns, j, ep4)
         f[i] = drive[i] - acc
     for k in range(nq):
         f[ns + k] = qd[k]
     if want_jac:
+        col4 = np.empty(4)
         for col in range(ns + nq):
+            # d(eps_vp, q_dot) / d y[col]: the lateral stress of uniaxial
+            # strain moves yy and zz together
             b = _plane(ns, col)[0] if col < ns else 4 + col - ns
+            for i in range(4):
+                col4[i] = jac4[i, b] + (jac4[i, 2] if ns == 2 and col == 1 else 0.0)
             for i in range(ns):
                 acc = 0.0
                 for j in range(ns):
-                    c, w = _plane(ns, j)
-                    acc += stiff[i, j] * w * jac4[c, b]
+                    acc += stiff[i, j] * _rate_of(ns, j, col4)
                 jac[i, col] = -acc
             for k in range(nq):
-                jac[ns + k, col] = jac4[4 + k, b]
+                jac[ns + k, col] = jac4[4 + k, b] + (jac4[4 + k, 2] if ns == 2 and col == 1
+                                                    else 0.0)
     return active
 
 
@@ -464,8 +485,7 @@ def evaluate(kernel, prm, stress, state):
         _to_tensor(stress[i], sig4)
         kernel(prm, sig4, state[i], ep4, qd, jac4, False)
         for j in range(ns):
-            c, w = _plane(ns, j)
-            ep[i, j] = w * ep4[c]
+            ep[i, j] = _rate_of(ns, j, ep4)
         for k in range(nq):
             qrate[i, k] = qd[k]
     return ep, qrate
