@@ -203,3 +203,15 @@ def test_a_folding_scale_is_reported_with_the_largest_safe_one(banded, tmp_path,
 
     with pytest.warns(UserWarning, match="fold over at displacement x 10000; the largest scale"):
         plot_field(banded, "ebar_vp", tmp_path / "f.png", deformed=1e4)
+
+
+def test_negative_numbers_in_scientific_notation_are_values(capsys):
+    """--strain-rate -1e-2 and --initial-stress -1e5 are numbers, not options."""
+    argv = ["point", "perzyna_von_mises", "--param", "density=2000", "--param", "E=2e8",
+            "--param", "nu=0.3", "--param", "gamma=5", "--param", "N=1", "--param",
+            "sigma_y0=1e5", "--param", "H=0", "--param", "sigma_y_min=1e5",
+            "--strain-rate", "-1e-2", "--initial-stress", "-5e4", "--t-end", "0.1",
+            "--steps", "10"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert float(out[1].split()[1]) == -5e4  # the first row: the initial stress

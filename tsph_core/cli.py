@@ -477,6 +477,10 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"tsph: warning: {message}", file=sys.stderr)
 
 
+#: a negative number, an exponent allowed: -1, -0.5, -.5, -1e5, -2.5E-3
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``tsph`` argument parser, every option with its help text."""
     parser = argparse.ArgumentParser(prog="tsph", description=__doc__,
@@ -510,6 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="check one model against the model contract (exit 2 if it fails)")
     p.set_defaults(func=cmd_models)
     p = sub.add_parser("point", help="material-point driver: one particle, constant strain rate")
+    # so that --strain-rate -1e-2 and --initial-stress -1e5 are numbers, not
+    # options (argparse's own pattern knows no exponent)
+    p._negative_number_matcher = NEGATIVE_NUMBER
     p.add_argument("model", nargs="?", help="model name or module:Class (or --case)")
     p.add_argument("--case", metavar="FILE",
                    help="take the model and its parameters from a case file's [material]")
