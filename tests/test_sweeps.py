@@ -310,3 +310,12 @@ def test_bad_cluster_options_exit_2(tmp_path, capsys, argv, expected):
     path = write(tmp_path)
     assert main(["sweep", str(path), *argv]) == 2
     assert expected in capsys.readouterr().err
+
+
+def test_without_dask_a_sweep_says_what_to_install(tmp_path, monkeypatch, capsys):
+    path = write(tmp_path)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'tsph[dask]'" in err and "Traceback" not in err

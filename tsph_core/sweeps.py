@@ -451,7 +451,11 @@ def sweep(path, *, overrides=(), force=False, client=None, scheduler=None, worke
     results = {h: {"status": "skipped", "message": "", "wall_s": np.nan, "steps": -1,
                    "worker": ""} for h in done}
     if todo:
-        from distributed import as_completed
+        try:
+            from distributed import as_completed
+        except ImportError:
+            raise SweepError("tsph sweep needs Dask to run cases: pip install 'tsph[dask]'") \
+                from None
         from tqdm import tqdm
 
         with _cluster(client, scheduler, workers, threads_per_worker, len(todo)) as (c, threads):
