@@ -78,8 +78,9 @@ def test_plane_wave_in_plane_strain():
     scale = waves.RHO * c * waves.V0
     np.testing.assert_allclose(syy, -waves.RHO * c * vy, atol=1e-3 * scale)
     ratio = waves.NU / (1 - waves.NU)
-    np.testing.assert_allclose(sxx, ratio * syy, atol=1e-4 * scale)
-    np.testing.assert_allclose(szz, ratio * syy, atol=1e-4 * scale)
+    # measured: 4.3e-6 rho c V (the filter and the side constraints)
+    np.testing.assert_allclose(sxx, ratio * syy, atol=2e-5 * scale)
+    np.testing.assert_allclose(szz, ratio * syy, atol=2e-5 * scale)
     peak = y[inside][np.argmax(vy)]
     assert abs(peak - (c * sim.time - 0.1)) < 2 * sim.scene.spacing
     assert np.abs(sim.real.velocity[:, 0]).max() < 1e-3 * waves.V0

@@ -158,6 +158,17 @@ def _rate_of(ns, j, r4):
 
 
 @numba.njit(cache=True)
+def _rate_of_column(ns, j, jac4, b):
+    """:func:`_rate_of` applied to column ``b`` of the kernel's Jacobian: the
+    derivative of engineering component j of eps_vp with respect to the
+    kernel's variable b (no scratch: this runs in every ROS3P stage)."""
+    if ns == 2 and j == 1:
+        return jac4[1, b] + jac4[2, b]
+    c, w = _plane(ns, j)
+    return w * jac4[c, b]
+
+
+@numba.njit(cache=True)
 def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
     """f = (drive - D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
 
@@ -185,21 +196,21 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     for k in range(nq):
         f[ns + k] = qd[k]
     if want_jac:
-        col4 = np.empty(4)
         for col in range(ns + nq):
-            # d(eps_vp, q_dot) / d y[col]: the lateral stress of uniaxial
-            # strain moves yy and zz together
+            # d(eps_vp, q_dot) / d y[col], the kernel's column b; the lateral
+            # stress of uniaxial strain moves yy and zz together (column 2 too)
             b = _plane(ns, col)[0] if col < ns else 4 + col - ns
-            for i in range(4):
-                col4[i] = jac4[i, b] + (jac4[i, 2] if ns == 2 and col == 1 else 0.0)
+            both = ns == 2 and col == 1
             for i in range(ns):
                 acc = 0.0
                 for j in range(ns):
-                    acc += stiff[i, j] * _rate_of(ns, j, col4)
+                    d = _rate_of_column(ns, j, jac4, b)
+                    if both:
+                        d += _rate_of_column(ns, j, jac4, 2)
+                    acc += stiff[i, j] * d
                 jac[i, col] = -acc
             for k in range(nq):
-                jac[ns + k, col] = jac4[4 + k, b] + (jac4[4 + k, 2] if ns == 2 and col == 1
-                                                    else 0.0)
+                jac[ns + k, col] = jac4[4 + k, b] + (jac4[4 + k, 2] if both else 0.0)
     return active
 
 

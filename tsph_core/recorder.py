@@ -50,7 +50,6 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 import numpy as np  # noqa: E402
 
 from .errors import OutputBusy, OutputError  # noqa: E402, F401 (re-exported)
-from .model import STRESS_COMPONENTS  # noqa: E402
 
 AXES = ("x", "y")
 #: the lattice index coordinates of the fields, along x and y
@@ -77,7 +76,7 @@ def field_variables(sim, requested: list[str]) -> list[Variable]:
             out += [Variable(f"displacement_{a}", "m", f"displacement, {a} component",
                              lambda s, c=c: s.displacement[:, c]) for c, a in enumerate(AXES[:dim])]
         elif group == "stress":
-            comps = getattr(sim, "components", STRESS_COMPONENTS[dim])
+            comps = sim.components
             out += [Variable(f"stress_{k}", "Pa", f"Cauchy stress {k} (tension positive)",
                              lambda s, c=c: s.real.stress[:, c]) for c, k in enumerate(comps)]
         else:
