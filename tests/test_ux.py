@@ -215,3 +215,18 @@ def test_negative_numbers_in_scientific_notation_are_values(capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out.splitlines()
     assert float(out[1].split()[1]) == -5e4  # the first row: the initial stress
+
+
+def test_a_result_without_lattice_indices_still_draws(result, tmp_path):
+    """Results written before i, j were recorded: the lattice comes from x, y."""
+    import matplotlib.pyplot as plt
+    import xarray as xr
+
+    from tsph_core.plot import _grid
+
+    snap = xr.open_dataset(result, group="fields", engine="netcdf4").isel(time=-1)
+    with_ij = _grid(snap, ["x", "y", "stress_yy"])
+    without = _grid(snap.drop_vars(["i", "j"]), ["x", "y", "stress_yy"])
+    for a, b in zip(with_ij, without):
+        np.testing.assert_array_equal(a, b)
+    plt.close("all")

@@ -58,8 +58,14 @@ def _fields(path) -> xr.Dataset:
 
 def _grid(snap, names):
     """The lattice ``(ny, nx)`` arrays of the snapshot's variables ``names``
-    (``x`` and ``y`` among them), placed by the lattice indices ``i``, ``j``."""
-    i, j = snap["i"].values, snap["j"].values
+    (``x`` and ``y`` among them), placed by the lattice indices ``i``, ``j``
+    (found from the positions in a result written before they were recorded)."""
+    if "i" in snap.coords:
+        i, j = snap["i"].values, snap["j"].values
+    else:
+        x, y = snap["x"].values, snap["y"].values
+        i = np.unique(np.round(x, 12), return_inverse=True)[1]
+        j = np.unique(np.round(y, 12), return_inverse=True)[1]
     shape = (j.max() + 1, i.max() + 1)
     out = []
     for n in names:
