@@ -51,6 +51,25 @@ def test_checkerboard_is_invisible_at_interior_virtual_particles():
     assert np.abs(sc.rv.gradient(cb)[interior]).max() < 1e-11
 
 
+
+def test_line_alternating_patterns_are_seen_by_the_gradient():
+    """(-1)^i and (-1)^j interpolate to zero at interior centroids, but,
+    unlike the checkerboard, their gradient there is not zero: step 1 builds
+    stress from them, so they are not zero-energy modes (docs/numerics.md,
+    "Boundary odd-even modes")."""
+    nx = ny = 9
+    sc = scene.rectangle(1.0, 1.0, nx, ny, 1.0)
+    i, j = np.tile(np.arange(nx), ny), np.repeat(np.arange(ny), nx)
+    interior = np.all((sc.virtual.x > 2 * sc.h) & (sc.virtual.x < 1 - 2 * sc.h), axis=1)
+    for axis, pattern in enumerate(((-1.0) ** i, (-1.0) ** j)):
+        f = pattern[:, None]
+        assert np.abs(sc.rv.interpolate(f)[interior]).max() < 1e-13
+        g = sc.rv.gradient(f)[interior][:, 0, :] * sc.spacing
+        # the alternation direction: the centred two-point difference is 2/d,
+        # the corrected fit over the 2h support gives less, but far from 0
+        assert np.abs(g[:, axis]).min() > 1.0
+        assert np.abs(g[:, 1 - axis]).max() < 1e-12
+
 def test_singular_support_is_reported():
     x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # collinear sources
     with pytest.raises(ValueError, match="singular at target 0"):
