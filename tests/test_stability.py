@@ -45,9 +45,10 @@ def _random_start(sim, rng):
 
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
 @pytest.mark.parametrize("dim, hypothesis, cfl", [
-    (dim, hyp, cfl) for dim, hyp in SCENES for cfl in (DEFAULT_CFL, LARGEST_CFL)
-    # plane strain at the largest Courant number only, the 2 s a run costs
-    if hyp != "plane_strain" or cfl == LARGEST_CFL])
+    (dim, hyp, LARGEST_CFL) for dim, hyp in SCENES] + [
+    # the default Courant number under the stress marker: the spectral radius
+    # test above covers it in CI, and these runs cost about 2 s each
+    pytest.param(dim, hyp, DEFAULT_CFL, marks=pytest.mark.stress) for dim, hyp in SCENES])
 def test_energy_does_not_grow_in_20000_steps(dim, hypothesis, bset, cfl, rng):
     sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
                                        hypothesis=hypothesis))
