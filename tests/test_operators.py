@@ -52,23 +52,36 @@ def test_checkerboard_is_invisible_at_interior_virtual_particles():
 
 
 
-def test_line_alternating_patterns_are_seen_by_the_gradient():
-    """(-1)^i and (-1)^j interpolate to zero at interior centroids, but,
-    unlike the checkerboard, their gradient there is not zero: step 1 builds
-    stress from them, so they are not zero-energy modes (docs/numerics.md,
-    "Boundary odd-even modes")."""
-    nx = ny = 9
-    sc = scene.rectangle(1.0, 1.0, nx, ny, 1.0)
+def test_line_alternating_patterns_reach_no_stored_stress():
+    """The corner-mode mechanism of docs/numerics.md ("Boundary odd-even
+    modes").  (-1)^i over the lattice, and (-1)^j on the free column alone,
+    interpolate to zero at the virtual particles.  So the stored stress,
+    updated from G_vr of the interpolated velocity, never sees them: no
+    stiffness.  Unlike the checkerboard, the step-1 gradient does see them,
+    but that gradient enters only the dt/2 Lax-Wendroff terms."""
+    nx, ny = 17, 33
+    sc = scene.rectangle(0.5, 1.0, nx, ny, 1.0)
     i, j = np.tile(np.arange(nx), ny), np.repeat(np.arange(ny), nx)
-    interior = np.all((sc.virtual.x > 2 * sc.h) & (sc.virtual.x < 1 - 2 * sc.h), axis=1)
-    for axis, pattern in enumerate(((-1.0) ** i, (-1.0) ** j)):
-        f = pattern[:, None]
-        assert np.abs(sc.rv.interpolate(f)[interior]).max() < 1e-13
-        g = sc.rv.gradient(f)[interior][:, 0, :] * sc.spacing
-        # the alternation direction: the centred two-point difference is 2/d,
-        # the corrected fit over the 2h support gives less, but far from 0
-        assert np.abs(g[:, axis]).min() > 1.0
-        assert np.abs(g[:, 1 - axis]).max() < 1e-12
+    interior = np.all((sc.virtual.x > 2 * sc.h) & (sc.virtual.x < np.array([0.5, 1.0]) - 2 * sc.h), axis=1)
+    rows = np.all((sc.real.x > 4 * sc.h) & (sc.real.x < np.array([0.5, 1.0]) - 4 * sc.h), axis=1)
+    f = ((-1.0) ** i)[:, None]
+    assert np.abs(sc.rv.interpolate(f)[interior]).max() < 1e-13
+    assert np.abs(sc.vr.gradient(sc.rv.interpolate(f))[rows]).max() * sc.spacing < 1e-12
+    g = sc.rv.gradient(f)[interior][:, 0, :] * sc.spacing
+    # the centred two-point difference would give 2/d; the fit over 2h, 1.37/d
+    assert np.abs(g[:, 0]).min() > 1.0
+    assert np.abs(g[:, 1]).max() < 1e-12
+    # the free column's odd-even pattern, its corners left out
+    col = np.where((i == nx - 1) & (j > 0) & (j < ny - 1), (-1.0) ** j, 0.0)[:, None]
+    # away from the ends of the column, where the pattern is cut off
+    mid_v = (sc.virtual.x[:, 1] > 4 * sc.h) & (sc.virtual.x[:, 1] < 1.0 - 4 * sc.h)
+    mid_r = (sc.real.x[:, 1] > 6 * sc.h) & (sc.real.x[:, 1] < 1.0 - 6 * sc.h)
+    assert np.abs(sc.rv.interpolate(col)[mid_v]).max() < 1e-13
+    assert np.abs(sc.vr.gradient(sc.rv.interpolate(col))[mid_r]).max() * sc.spacing < 1e-12
+    g = sc.rv.gradient(col)[mid_v][:, 0, :] * sc.spacing
+    assert np.abs(g[:, 0]).max() < 1e-12
+    assert np.abs(g[:, 1]).max() > 0.3
+
 
 def test_singular_support_is_reported():
     x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # collinear sources

@@ -1,16 +1,17 @@
 r"""Hourglass control: stiffness for the patterns the virtual particles cannot see.
 
 On the square lattice with centroid virtual particles, the real -> virtual
-interpolation ``N_rv`` gives zero for every pattern that alternates along a
-lattice line, ``(-1)^i g(j)`` and ``g(i) (-1)^j``; the corrected weights at an
-interior centroid are symmetric in x and in y.  Only the checkerboard
-``(-1)^(i+j)`` is invisible to ``G_rv`` as well, and so has no stiffness.
-The line-alternating patterns do have a gradient (1.37/d at interior
-centroids, tests/test_operators.py).  Along a free side next to a fixed or
-loaded corner, the singular corner field drives an odd-even zig-zag of u_x up
-the side of the soil sample.  It is 9-16 times the finite-element value next
-to the corner, and grows in time and with refinement (docs/numerics.md,
-which also gives what is measured of its mechanism).
+interpolation ``N_rv`` annihilates every pattern that alternates along a
+lattice line, ``(-1)^i g(j)`` and ``g(i) (-1)^j`` for any ``g``; the
+corrected weights at an interior centroid are symmetric in x and in y.  The
+stored stress is updated from ``G_vr`` of the interpolated velocity, so a
+displacement in that family produces no stress: it has no stiffness.  The
+step-1 gradient ``G_rv`` sees these patterns, except the checkerboard
+``(-1)^(i+j)``, but only in the dt/2 Lax-Wendroff terms, which damp their
+velocity (tests/test_operators.py).  Along a free side next to a fixed or
+loaded corner, the singular corner field drives an odd-even zig-zag of u_x
+up the side of the soil sample.  It is 9-16 times the finite-element value
+next to the corner, and grows in time and with refinement (docs/numerics.md).
 
 The control is a stiffness on the part of the displacement that the round
 trip real -> virtual -> real does not reproduce.  With ``P = N_vr N_rv`` and
