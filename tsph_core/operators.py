@@ -73,19 +73,25 @@ class Operator:
         return csr_gradient(self.indptr, self.indices, self.grad, f)
 
 
+#: targets handled at once by :func:`neighbours` and :func:`build_operator`,
+#: so that their temporaries (about 40 candidates and a 3 x 3 moment matrix
+#: per target) stay a few tens of MB whatever the particle count
+CHUNK = 32768
+
+
 def neighbours(targets: np.ndarray, sources: np.ndarray, r: float):
     """For each target, the sources at distance <= r, as CSR ``(indptr,
     indices)`` with each row's indices increasing.
 
-    A cell list: the sources are binned in cells of side r, and each target
-    looks in the 3^dim cells around its own (numpy, vectorised; the result
-    equals scipy's ``cKDTree.query_ball_point`` with sorted rows, which
+    A cell list: the sources are binned once in cells of side r, and each
+    target looks in the 3^dim cells around its own, :data:`CHUNK` targets at
+    a time (numpy, vectorised; the result equals scipy's
+    ``cKDTree.query_ball_point`` with sorted rows, which
     tests/test_operators.py checks)."""
     n, dim = targets.shape
     lo = np.minimum(sources.min(axis=0), targets.min(axis=0))
     cs = np.floor((sources - lo) / r).astype(np.int64)
-    ct = np.floor((targets - lo) / r).astype(np.int64)
-    span = np.maximum(cs.max(axis=0), ct.max(axis=0)) + 3  # room for the offsets -1, +1
+    span = np.maximum(cs.max(axis=0), np.floor((targets.max(axis=0) - lo) / r)).astype(np.int64) + 3
 
     def key(cells):
         k = np.zeros(cells.shape[0], dtype=np.int64)
@@ -96,22 +102,29 @@ def neighbours(targets: np.ndarray, sources: np.ndarray, r: float):
     skeys = key(cs)
     order = np.argsort(skeys, kind="stable")
     skeys = skeys[order]
-    pairs_t, pairs_s = [], []
-    for offset in itertools.product((-1, 0, 1), repeat=dim):
-        k = key(ct + np.asarray(offset))
-        start = np.searchsorted(skeys, k, "left")
-        count = np.searchsorted(skeys, k, "right") - start
-        total = int(count.sum())
-        first = np.repeat(start - (np.cumsum(count) - count), count)
-        pairs_t.append(np.repeat(np.arange(n), count))
-        pairs_s.append(order[first + np.arange(total)])
-    t, s = np.concatenate(pairs_t), np.concatenate(pairs_s)
-    near = np.sum((sources[s] - targets[t]) ** 2, axis=1) <= r * r
-    t, s = t[near], s[near]
-    o = np.lexsort((s, t))
-    t, s = t[o], s[o]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(t, minlength=n))]).astype(np.int64)
-    return indptr, s.astype(np.int64)
+    offsets = [np.asarray(o) for o in itertools.product((-1, 0, 1), repeat=dim)]
+    counts, chunks = np.zeros(n, dtype=np.int64), []
+    for start in range(0, n, CHUNK):
+        tx = targets[start:start + CHUNK]
+        ct = np.floor((tx - lo) / r).astype(np.int64)
+        pairs_t, pairs_s = [], []
+        for offset in offsets:
+            k = key(ct + offset)
+            first = np.searchsorted(skeys, k, "left")
+            count = np.searchsorted(skeys, k, "right") - first
+            total = int(count.sum())
+            base = np.repeat(first - (np.cumsum(count) - count), count)
+            pairs_t.append(np.repeat(np.arange(tx.shape[0]), count))
+            pairs_s.append(order[base + np.arange(total)])
+        t, src = np.concatenate(pairs_t), np.concatenate(pairs_s)
+        near = np.sum((sources[src] - tx[t]) ** 2, axis=1) <= r * r
+        t, src = t[near], src[near]
+        o = np.lexsort((src, t))
+        counts[start:start + tx.shape[0]] = np.bincount(t, minlength=tx.shape[0])
+        chunks.append(src[o])
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    indices = np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.int64)
+    return indptr, indices.astype(np.int64)
 
 
 def build_operator(
@@ -122,8 +135,11 @@ def build_operator(
 ) -> Operator:
     """Build the corrected operator from ``sources`` (with ``volumes``) to ``targets``.
 
-    Raises ``ValueError`` naming the first target whose moment matrix is
-    singular (too few non-collinear neighbours inside the support ``2h``).
+    The weights are computed :data:`CHUNK` targets at a time; each row
+    depends on its own target only, so the result does not depend on the
+    chunk size.  Raises ``ValueError`` naming the first target whose moment
+    matrix is singular (too few non-collinear neighbours inside the support
+    ``2h``).
     """
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
     sources = np.atleast_2d(np.asarray(sources, dtype=float))
@@ -131,29 +147,38 @@ def build_operator(
     # A hair under 2h so that neighbours exactly at the support edge (W = 0)
     # are dropped by the search, not left to round-off in the kernel.
     indptr, indices = neighbours(targets, sources, SUPPORT * h * (1.0 - 1e-12))
-    counts = np.diff(indptr)
-    rows = np.repeat(np.arange(len(targets)), counts)
-    rel = (sources[indices] - targets[rows]) / h  # (nnz, dim)
-    w = volumes[indices] * cubic_spline(np.linalg.norm(rel, axis=1), h, dim)
-    basis = np.concatenate([np.ones((rel.shape[0], 1)), rel], axis=1)  # P_J
-    moments = np.zeros((len(targets), dim + 1, dim + 1))
-    np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
-    cond = np.linalg.cond(moments)
-    bad = np.flatnonzero(~np.isfinite(cond) | (cond > 1e10))
-    if bad.size:
-        i = bad[0]
-        raise ValueError(
-            f"corrected kernel is singular at target {i} (x = {targets[i].tolist()}): "
-            f"{counts[i]} neighbours within 2h = {SUPPORT * h:g}; increase h_factor"
-        )
-    coeff = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, :, 0]
+    nnz = indices.size
+    interp, grad, positive = np.empty(nnz), np.empty((nnz, dim)), np.empty(nnz)
+    for start in range(0, len(targets), CHUNK):
+        stop = min(start + CHUNK, len(targets))
+        lo, hi = indptr[start], indptr[stop]
+        cols = indices[lo:hi]
+        counts = np.diff(indptr[start:stop + 1])
+        rows = np.repeat(np.arange(stop - start), counts)
+        rel = (sources[cols] - targets[start:stop][rows]) / h  # (nnz, dim)
+        w = volumes[cols] * cubic_spline(np.linalg.norm(rel, axis=1), h, dim)
+        basis = np.concatenate([np.ones((rel.shape[0], 1)), rel], axis=1)  # P_J
+        moments = np.zeros((stop - start, dim + 1, dim + 1))
+        np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
+        cond = np.linalg.cond(moments)
+        bad = np.flatnonzero(~np.isfinite(cond) | (cond > 1e10))
+        if bad.size:
+            i = start + bad[0]
+            raise ValueError(
+                f"corrected kernel is singular at target {i} (x = {targets[i].tolist()}): "
+                f"{counts[bad[0]]} neighbours within 2h = {SUPPORT * h:g}; increase h_factor"
+            )
+        coeff = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, :, 0]
+        interp[lo:hi] = coeff[:, 0]
+        grad[lo:hi] = coeff[:, 1:] / h
+        positive[lo:hi] = w / moments[rows, 0, 0]
     return Operator(
         indptr=indptr,
         indices=indices,
-        interp=np.ascontiguousarray(coeff[:, 0]),
-        grad=np.ascontiguousarray(coeff[:, 1:] / h),
+        interp=interp,
+        grad=np.ascontiguousarray(grad),
         n_source=len(sources),
-        positive=w / moments[rows, 0, 0],
+        positive=positive,
     )
 
 
