@@ -14,6 +14,7 @@ import tsph_core as tsph
 from tsph_core import energy
 
 import fe_oracle as fo
+from fe_reference import column as fe_column
 from fe_reference import fe_boundary, rms, tsph_case
 
 T = 0.1
@@ -64,6 +65,38 @@ def test_spurious_energy_does_not_flag_the_fe_solution(pair):
     # measured 6.9e-4 of the strain energy, and tsph 240 times the FE value
     assert fe_spurious < 2e-3 * fe_strain
     assert sim.spurious_energy() > 10 * fe_spurious
+
+
+def test_the_hourglass_control_removes_the_zig_zag(pair):
+    """With ``[numerics] hourglass = 1`` (tsph_core/hourglass.py), the free
+    column next to the fixed corner is smooth, and the whole-field error
+    falls.  Measured against this FE at 21 x 41, t = 0.1 s: tsph / FE for
+    u_x at the first five particles 1.59 / 1.62 / 1.50 / 1.35 / 1.22
+    (without the control 9.39 / 0.59 / 2.17 / 1.37 / 1.27), and the
+    all-particle u_x error 0.061 (0.199 without).  The particles next to the
+    singular corner stay above FE: issue 9 acceptance 1 (25 %) does not hold."""
+    sim0, fe = pair
+    case = tsph_case("soil_elastic.toml", 21, T)
+    case.numerics.hourglass = 1.0
+    sim = tsph.Simulation(case)
+    sim.advance()
+    pts = sim.real.x
+    x, y = pts.T
+    low, high = fe_column(x, y)
+    u_fe = fe.displacement_at(pts, 0)
+    for s in (sim0, sim):
+        assert np.allclose(s.real.x, pts)
+    for rows in (low, high):
+        ratio = sim.displacement[rows, 0] / u_fe[rows, 0]
+        assert np.all((ratio > 1.0) & (ratio < 1.8))
+        # no odd-even alternation: the column rises monotonically, as FE's does
+        assert np.all(np.diff(sim.displacement[rows, 0]) * np.sign(np.diff(u_fe[rows, 0])) > 0)
+        # the control's reference: without it, the first particle is far off
+        assert sim0.displacement[rows[0], 0] / u_fe[rows[0], 0] > 5
+    every = np.ones(len(x), dtype=bool)
+    assert rms(sim.displacement[:, 0], u_fe[:, 0], every) < 0.08
+    assert rms(sim0.displacement[:, 0], u_fe[:, 0], every) > 0.15
+    assert abs(sim.balance() - 1) < 2e-3
 
 
 @pytest.mark.stress

@@ -150,6 +150,15 @@ class Numerics(_Strict):
         "step's strain rate, for models with a kernel; more accurate in the Cam-Clay tension "
         "cut-off, where it costs 8-10 times split; docs/stability.md)",
     )
+    hourglass: Real = Field(
+        default=0.0, ge=0.0, le=1.0,
+        description="hourglass control kappa: a stiffness kappa rho (c/d)^2 on the part of "
+        "the displacement a quadratic fit from the neighbours does not reproduce "
+        "(tsph_core/hourglass.py). It removes the odd-even zig-zag on free sides next to "
+        "fixed or loaded corners, but widens mesh-limited shear bands; 0 (default) is off; "
+        "2D only; with its stiffest pattern turning by sqrt(5.09 kappa) c dt / spacing <= 1.8 "
+        "per step (kappa <= 1 up to cfl 0.79; docs/numerics.md) [-]",
+    )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
         description="'compiled': the fused, threaded Numba step with per-particle source "
@@ -277,6 +286,10 @@ class Case(_Strict):
         if bar and (self.initial.stress.xy or (self.initial.stress.yy and not lateral)):
             raise ValueError("initial.stress: a bar has only the component xx (and yy, the "
                              "lateral stress, in uniaxial strain)")
+        if bar and self.numerics.hourglass:
+            raise ValueError("numerics.hourglass: the hourglass control is for 2D lattices "
+                             "(a bar has no corner modes, and in 1D it is unstable at cfl "
+                             "0.9); set it to 0")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
                              "(geometry.hypothesis = \"plane_strain\")")
@@ -387,6 +400,18 @@ class Case(_Strict):
             problems.append(f"time.cfl = {t.cfl:g} is above the stable limit {hi}")
         if t.dt is None and t.cfl < lo:
             problems.append(f"time.cfl = {t.cfl:g} is below the measured range [{lo}, {hi}]")
+        if self.numerics.hourglass:
+            from .hourglass import LAMBDA_MAX, OMEGA_DT_MAX
+
+            omega_dt = math.sqrt(self.numerics.hourglass * LAMBDA_MAX) * c * dt / d
+            if omega_dt > OMEGA_DT_MAX:
+                problems.append(
+                    f"numerics.hourglass = {self.numerics.hourglass:g} at Courant number "
+                    f"{c * dt / d:.3g}: the control's stiffest pattern would turn by "
+                    f"omega dt = {omega_dt:.3g} per step, above {OMEGA_DT_MAX} (the splitting "
+                    f"is unstable beyond 2); lower numerics.hourglass to "
+                    f"{OMEGA_DT_MAX ** 2 / (LAMBDA_MAX * (c * dt / d) ** 2):.3g} or the "
+                    "Courant number")
         lo, hi = H_FACTOR_RANGE
         if not lo <= self.numerics.h_factor <= hi:
             problems.append(f"numerics.h_factor = {self.numerics.h_factor:g} is outside the "

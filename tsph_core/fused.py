@@ -421,9 +421,9 @@ class CompiledIntegrator:
         from .integrator import StepOptions
 
         self.numerics = numerics or StepOptions()
-        if self.numerics.filter_order != 4 or self.numerics.hourglass:
-            raise ValueError("the compiled backend implements the fourth-order filter "
-                             "without hourglass stiffness; use backend = 'reference'")
+        if self.numerics.filter_order != 4:
+            raise ValueError("the compiled backend implements the fourth-order filter only; "
+                             "use backend = 'reference'")
         self._taylor_coupling = model is not None and self.numerics.source_coupling == "taylor"
         if self._taylor_coupling and not pointwise.has_kernel(model):
             raise ValueError(f"source_coupling = 'taylor' on the compiled backend needs a model "
@@ -432,6 +432,14 @@ class CompiledIntegrator:
         self.scene, self.elastic, self.density, self.boundary = scene, elastic, density, boundary
         self.model, self.parameters = model, parameters
         self._hourglass = None
+        #: the hourglass control (scipy.sparse, applied between the phases), or None
+        self.control = None
+        if self.numerics.hourglass:
+            from . import hourglass
+
+            self.control = hourglass.control(
+                scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
+                float(np.sqrt(elastic[0, 0] / density)))
         self.dim = dim = scene.dim
         nr, nv, ns = scene.real.n, scene.virtual.n, elastic.shape[0]
         nc = dim + ns
@@ -474,7 +482,7 @@ class CompiledIntegrator:
             from . import hourglass
 
             self._hourglass = hourglass.build(self.scene.rv, self.scene.vr,
-                                              self.scene.real.volume, stiffness=False)
+                                              self.scene.real.volume)
         return self._hourglass
 
     # -- set-up ----------------------------------------------------------------
@@ -542,6 +550,10 @@ class CompiledIntegrator:
         p0 = self.power(velocity, stress) if power_start is None else power_start
         strain = np.zeros_like(stress) if strain is None else strain
         displacement = np.zeros_like(velocity) if displacement is None else displacement
+        if self.control is not None:  # kick-step-kick (tsph_core.hourglass.kick)
+            from .hourglass import kick
+
+            kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
             self.dissipated = 0.0
@@ -553,6 +565,8 @@ class CompiledIntegrator:
             second = self._relax(t + dt, stress, state, 0.5 * dt)
             impose(*self._impose, self._slots_end.values(t + dt), velocity, stress)
             self.dissipated = first + second
+        if self.control is not None:
+            kick(self.control, self.boundary, t + dt, 0.5 * dt, velocity, stress, displacement)
         self.power_end = self.power(velocity, stress)
         self.work = 0.5 * dt * (p0 + self.power_end)
 

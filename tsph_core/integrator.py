@@ -87,9 +87,8 @@ class StepOptions:
     source_coupling: str = "split"
     #: order of the filter's dissipation: 4 (default) or 6, 8, ... (studies only)
     filter_order: int = 4
-    #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`), studies only:
-    #: it grows 1e-5 to 1e-4 per step with a prescribed-velocity side
-    #: (docs/numerics.md), so the case file does not offer it; 0 is off
+    #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`, the case file's
+    #: ``[numerics] hourglass``); 0 is off
     hourglass: float = 0.0
 
 
@@ -135,8 +134,12 @@ class TaylorIntegrator:
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
         from . import hourglass  # scipy.sparse: imported by the backends that build it
 
-        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume,
-                                         stiffness=bool(self.numerics.hourglass))
+        self.hourglass = hourglass.build(scene.rv, scene.vr, scene.real.volume)
+        #: the hourglass control, or None (off)
+        self.control = hourglass.control(
+            scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
+            self.wave_speed) if self.numerics.hourglass else None
+        self._kick = hourglass.kick
 
     def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
              strain=None):
@@ -144,7 +147,9 @@ class TaylorIntegrator:
 
         ``displacement`` (real particles, at t) feeds the hourglass control
         and is advanced by the trapezoidal rule with the old and new
-        velocity; ``strain``, the total engineering strain, is advanced by
+        velocity.  With the control on, the step is a kick-step-kick
+        splitting: half a step of the control's force before the two-step
+        update and half after it (:func:`tsph_core.hourglass.kick`).  ``strain``, the total engineering strain, is advanced by
         ``dt`` times the step-2 strain rate.  ``None`` means zero (and not
         kept).  ``power_start`` is the boundary power
         of the fields as given, if the caller has it (the last step's
@@ -164,22 +169,24 @@ class TaylorIntegrator:
         power = self.boundary.external_power
         if displacement is None:
             displacement = np.zeros_like(velocity)
-        v_old = velocity.copy()
         p0 = power(velocity, stress) if power_start is None else power_start
+        self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
+        v_old = velocity.copy()
         if self.model is not None and self.numerics.source_coupling == "split":
-            self._split_step(t, dt, velocity, stress, state, displacement)
+            self._split_step(t, dt, velocity, stress, state)
         else:
-            self._taylor_step(t, dt, velocity, stress, state, displacement, self.model)
+            self._taylor_step(t, dt, velocity, stress, state, self.model)
+        displacement += 0.5 * dt * (v_old + velocity)
+        self._kick(self.control, self.boundary, t + dt, 0.5 * dt, velocity, stress, displacement)
         self.power_end = power(velocity, stress)
         self.work = 0.5 * dt * (p0 + self.power_end)
-        displacement += 0.5 * dt * (v_old + velocity)
         if strain is not None:
             strain += dt * self.strain_rate
 
-    def _split_step(self, t, dt, velocity, stress, state, displacement):
+    def _split_step(self, t, dt, velocity, stress, state):
         """Strang splitting: relax dt/2, elastic two-step update, relax dt/2."""
         first = self._relax(t, stress, state, 0.5 * dt)
-        self._taylor_step(t, dt, velocity, stress, state, displacement, None)
+        self._taylor_step(t, dt, velocity, stress, state, None)
         second = self._relax(t + dt, stress, state, 0.5 * dt)
         # a non-zero prescribed stress is not held by the relaxation: impose it again
         self.boundary.impose(t + dt, velocity, stress)
@@ -218,22 +225,15 @@ class TaylorIntegrator:
         work = source.source_work(D, s0, stress[act], np.zeros_like(s0), tau)
         return float(np.sum(self.scene.real.volume[act] * work))
 
-    def _taylor_step(self, t, dt, velocity, stress, state, displacement, model):
+    def _taylor_step(self, t, dt, velocity, stress, state, model):
         """The two steps of seed eqs. 10-13, with the source inside them
-        unless ``model`` is None, and the hourglass force at the midpoint
-        displacement ``u^n + dt/2 v^n``."""
+        unless ``model`` is None."""
         sc, dim = self.scene, self.dim
-        kappa = self.numerics.hourglass
-        if kappa:
-            u_mid = displacement + 0.5 * dt * velocity
         u = np.concatenate([velocity, stress], axis=1)
         # step 1: real (t^n) -> virtual (t^{n+1/2}); seed eqs. 10, 12
         u_v = sc.rv.interpolate(u)
         g = sc.rv.gradient(u)
         v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
-        if kappa:  # the hourglass acceleration at t^n enters the half step too
-            a_hg = self.hourglass.acceleration(displacement, kappa, self.wave_speed, sc.spacing)
-            v_half += 0.5 * dt * sc.rv.interpolate(a_hg)
         rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
@@ -249,8 +249,6 @@ class TaylorIntegrator:
         rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         self.strain_rate = rate
         velocity += (dt / self.density) * stress_divergence(g[:, dim:])
-        if kappa:
-            velocity += dt * self.hourglass.acceleration(u_mid, kappa, self.wave_speed, sc.spacing)
         if model is None:
             stress += dt * rate @ self.elastic.T
         else:

@@ -100,6 +100,10 @@ def history_variables(sim) -> list[Variable]:
                  f"energy in the checkerboard and odd-even lattice patterns, {per}",
                  lambda s: s.spurious_energy()),
     ]
+    if sim.integrator.control is not None:
+        out.append(Variable("hourglass_energy", e_units,
+                            f"energy stored in the hourglass control, {per}",
+                            lambda s: s.hourglass_energy()))
     if sim.model.has_source:
         out += [
             Variable("vp_dissipation", e_units, f"dissipated viscoplastic work, {per}",

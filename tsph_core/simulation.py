@@ -159,7 +159,8 @@ class Simulation:
             StepOptions(filter_eps=min(num.filter_strength * self.courant, 1.0),
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
-                     source_coupling=num.source_coupling),
+                     source_coupling=num.source_coupling,
+                     hourglass=num.hourglass),
         )
         n = self.scene.real.n
         s0 = case.initial.stress
@@ -195,10 +196,11 @@ class Simulation:
         self.initial_strain_energy = self.energy()["strain"]
 
     def balance(self) -> float:
-        """``(kinetic + strain - initial strain + dissipated) / external work``:
-        1 for an exact scheme (NaN before any work is done)."""
+        """``(kinetic + strain - initial strain + dissipated + hourglass) /
+        external work``: 1 for an exact scheme (NaN before any work is done)."""
         e = self.energy()
-        stored = e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
+        stored = (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
+                  + self.hourglass_energy())
         return stored / e["external_work"] if e["external_work"] else float("nan")
 
     def step(self, k: int = 1) -> None:
@@ -233,6 +235,12 @@ class Simulation:
             "strain": energy.strain(r.volume, self.compliance, r.stress),
             "external_work": self.external_work,
         }
+
+    def hourglass_energy(self) -> float:
+        """Energy stored in the hourglass control's stiffness [J/m in 2D]; 0 with
+        the control off (:class:`tsph_core.hourglass.Control`)."""
+        ctl = self.integrator.control
+        return 0.0 if ctl is None else ctl.energy(self.displacement, self.density)
 
     def spurious_energy(self) -> float:
         """Energy in the patterns the virtual particles cannot see (checkerboard,

@@ -16,8 +16,8 @@ def step_matrix(sim) -> np.ndarray:
 
     Unknowns are ordered particle-major: ``U.reshape(n, dim + nstress)``, or
     ``U.reshape(n, 2 dim + nstress)`` with the displacement last (which the
-    hourglass control reads; the step advances it by the trapezoidal rule,
-    as :meth:`Simulation.step` does).  Without the control the displacement
+    hourglass control reads; the integrator's step advances it by the
+    trapezoidal rule).  Without the control the displacement
     is a pure accumulator with eigenvalue exactly 1, which would only hide
     the damping of the other modes, so it is left out.  The response to zero
     data is subtracted, so inhomogeneous boundary values do not enter.
@@ -31,12 +31,11 @@ def step_matrix(sim) -> np.ndarray:
 
     def apply(u):
         v, s = u[:, :dim].copy(), u[:, dim:dim + ns].copy()
-        d = u[:, dim + ns:].copy() if with_u else None
-        v0 = v.copy()
-        sim.integrator.step(sim.time, sim.dt, v, s, r.state.copy(), d)
+        d = u[:, dim + ns:].copy() if with_u else np.zeros((n, dim))
+        sim.integrator.step(sim.time, sim.dt, v, s, r.state.copy(), d)  # advances d too
         if not with_u:
             return np.concatenate([v, s], axis=1).ravel()
-        return np.concatenate([v, s, d + 0.5 * sim.dt * (v0 + v)], axis=1).ravel()
+        return np.concatenate([v, s, d], axis=1).ravel()
 
     base = apply(np.zeros((n, nc)))
     a = np.empty((n * nc, n * nc))
