@@ -14,8 +14,8 @@ HALF = ROOT / "examples" / "soil_half.toml"
 SETTINGS = ["time.end=0.06", "numerics.threads=2", "output.field_interval=0.01"]
 
 
-def _case():
-    return tsph.load_case(HALF, overrides=SETTINGS)
+def _case(extra=()):
+    return tsph.load_case(HALF, overrides=SETTINGS + list(extra))
 
 
 def _groups(path):
@@ -28,9 +28,12 @@ def _groups(path):
     return out
 
 
-def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, capsys):
+@pytest.mark.parametrize("extra", [(), ("numerics.hourglass=1",)], ids=["default", "hourglass"])
+def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, capsys, extra):
+    """With the hourglass control the displacement is part of the state: the
+    restart must bring it back too."""
     whole = tmp_path / "whole.nc"
-    tsph.Simulation(_case()).run(whole).close()
+    tsph.Simulation(_case(extra)).run(whole).close()
 
     # the same case stopped 40 steps after its snapshot at 0.03 s: its
     # partial file holds history rows past the snapshot, which the restart drops
@@ -44,7 +47,7 @@ def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, caps
             raise tsph.Interrupted(15)
 
     with pytest.raises(tsph.Interrupted):
-        tsph.Simulation(_case()).run(stopped, callback=stop)
+        tsph.Simulation(_case(extra)).run(stopped, callback=stop)
     partial = tsph.partial_path(stopped)
     with tsph.open_result(partial) as tree:
         assert tree.attrs["status"] == "interrupted"
@@ -52,7 +55,7 @@ def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, caps
         assert float(tree["fields"].ds["time"][-1]) == pytest.approx(0.03, abs=1e-4)
 
     argv = ["run", str(HALF), "-o", str(stopped), "--quiet", "--restart", str(partial)]
-    assert main(argv + [a for s in SETTINGS for a in ("--set", s)]) == 0
+    assert main(argv + [a for s in SETTINGS + list(extra) for a in ("--set", s)]) == 0
     a, b = _groups(whole), _groups(stopped)
     assert a.keys() == b.keys() and "restart/stress" in a
     for name in a:
