@@ -440,6 +440,7 @@ class CompiledIntegrator:
             self.control = hourglass.control(
                 scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
                 float(np.sqrt(elastic[0, 0] / density)))
+            self._kick = hourglass.kick
         self.dim = dim = scene.dim
         nr, nv, ns = scene.real.n, scene.virtual.n, elastic.shape[0]
         nc = dim + ns
@@ -551,9 +552,7 @@ class CompiledIntegrator:
         strain = np.zeros_like(stress) if strain is None else strain
         displacement = np.zeros_like(velocity) if displacement is None else displacement
         if self.control is not None:  # kick-step-kick (tsph_core.hourglass.kick)
-            from .hourglass import kick
-
-            kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
+            self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
             self.dissipated = 0.0
@@ -566,7 +565,8 @@ class CompiledIntegrator:
             impose(*self._impose, self._slots_end.values(t + dt), velocity, stress)
             self.dissipated = first + second
         if self.control is not None:
-            kick(self.control, self.boundary, t + dt, 0.5 * dt, velocity, stress, displacement)
+            self._kick(self.control, self.boundary, t + dt, 0.5 * dt, velocity, stress,
+                       displacement)
         self.power_end = self.power(velocity, stress)
         self.work = 0.5 * dt * (p0 + self.power_end)
 
