@@ -149,8 +149,9 @@ class TaylorIntegrator:
         and is advanced by the trapezoidal rule with the old and new
         velocity.  With the control on, the step is a kick-step-kick
         splitting: half a step of the control's force before the two-step
-        update and half after it (:func:`tsph_core.hourglass.kick`).  ``strain``, the total engineering strain, is advanced by
-        ``dt`` times the step-2 strain rate.  ``None`` means zero (and not
+        update and half after it (:func:`tsph_core.hourglass.kick`).
+        ``strain``, the total engineering strain, is advanced by ``dt``
+        times the step-2 strain rate.  ``None`` means zero (and not
         kept).  ``power_start`` is the boundary power
         of the fields as given, if the caller has it (the last step's
         ``power_end``); ``None`` computes it.
