@@ -71,11 +71,8 @@ def test_spectral_radius_with_the_control(bset, kappa, cfl):
     assert radius <= 1 + (1e-7 if bset == "free" else 1e-10)
 
 
-@pytest.mark.parametrize("bset", ["free", "symmetry"])
-def test_energy_with_the_control_does_not_grow(bset):
-    """Kinetic + strain + the control's stored energy, from a random start,
-    after 5,000 steps at kappa 1 and cfl 0.5."""
-    sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), n=9, cfl=0.5, hourglass=1.0))
+def _energy_run(bset, steps, kappa=1.0, cfl=0.5):
+    sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl, hourglass=kappa))
     rng = np.random.default_rng(5)
     r = sim.real
     r.velocity[:] = rng.normal(size=r.velocity.shape)
@@ -88,8 +85,26 @@ def test_energy_with_the_control_does_not_grow(bset):
         return e["kinetic"] + e["strain"] + sim.hourglass_energy()
 
     e0 = total()
-    sim.step(5000)
-    assert total() <= e0 * (1 + 1e-10)
+    sim.step(steps)
+    return total(), e0
+
+
+@pytest.mark.parametrize("bset", ["free", "symmetry"])
+def test_energy_with_the_control_does_not_grow(bset):
+    """Kinetic + strain + the control's stored energy, from a random start,
+    after 5,000 steps at kappa 1 and cfl 0.5."""
+    e, e0 = _energy_run(bset, 5000)
+    assert e <= e0 * (1 + 1e-10)
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("kappa, cfl", [(1.0, 0.5), (0.78, 0.9)])
+@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+def test_energy_with_the_control_does_not_grow_in_100000_steps(bset, kappa, cfl):
+    """The long form of the test above, for every boundary set, at the
+    largest kappa the case file accepts at cfl 0.5 and 0.9 (-m stress)."""
+    e, e0 = _energy_run(bset, 100_000, kappa, cfl)
+    assert e <= e0 * (1 + 1e-10)
 
 
 def _free_column_zig_zag(kappa, steps=1500):

@@ -28,7 +28,8 @@ def _groups(path):
     return out
 
 
-@pytest.mark.parametrize("extra", [(), ("numerics.hourglass=1",)], ids=["default", "hourglass"])
+@pytest.mark.parametrize("extra", [(), ("numerics.hourglass=1", "geometry.nx=11", "geometry.ny=21")],
+                         ids=["default", "hourglass"])
 def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, capsys, extra):
     """With the hourglass control the displacement is part of the state: the
     restart must bring it back too."""
