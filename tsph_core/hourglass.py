@@ -129,7 +129,7 @@ def quadratic_residual(x: np.ndarray, volume: np.ndarray, spacing: float) -> sp.
     at boundary and corner particles.  Raises ``ValueError`` where the fit
     is singular."""
     from .kernel import cubic_spline
-    from .operators import CHUNK, neighbours
+    from .operators import CHUNK, SingularFit, fit_weights, neighbours
 
     n, dim = x.shape
     hq = 0.5 * FIT_SUPPORT * spacing
@@ -147,15 +147,13 @@ def quadratic_residual(x: np.ndarray, volume: np.ndarray, spacing: float) -> sp.
         w = volume[cols] * cubic_spline(np.linalg.norm(rel, axis=1), hq, dim)
         terms = [np.ones(rel.shape[0])] + [rel[:, a] for a in range(dim)]
         terms += [rel[:, a] * rel[:, b] for a in range(dim) for b in range(a, dim)]
-        basis = np.stack(terms, axis=1)
-        m = basis.shape[1]
-        moments = np.zeros((stop - start, m, m))
-        np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
-        bad = np.flatnonzero(np.linalg.cond(moments) > 1e12)
-        if bad.size:
+        try:
+            coeff, _ = fit_weights(rows, w, np.stack(terms, axis=1), stop - start, max_cond=1e12)
+        except SingularFit as exc:
+            i = start + exc.index
             raise ValueError(f"hourglass control: the quadratic fit is singular at particle "
-                             f"{start + bad[0]} (x = {x[start + bad[0]].tolist()})")
-        weights[lo:hi] = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, 0, 0]
+                             f"{i} (x = {x[i].tolist()})") from None
+        weights[lo:hi] = coeff[:, 0]
     q = sp.csr_matrix((weights, idx, indptr), shape=(n, n))
     return (sp.identity(n, format="csr") - q).tocsr()
 
@@ -166,7 +164,6 @@ class Control:
 
     residual: sp.csr_matrix   # H_q
     adjoint: sp.csr_matrix    # V^-1 H_q^T V
-    kappa: float
     #: kappa (c/d)^2 [1/s^2]
     rate: float
     volume: np.ndarray
@@ -186,7 +183,7 @@ def control(x: np.ndarray, volume: np.ndarray, spacing: float, kappa: float,
     """The control of strength ``kappa`` on a scene's real particles."""
     hq = quadratic_residual(x, volume, spacing)
     adjoint = (sp.diags(1.0 / volume) @ hq.T @ sp.diags(volume)).tocsr()
-    return Control(hq, adjoint, kappa, kappa * (wave_speed / spacing) ** 2,
+    return Control(hq, adjoint, kappa * (wave_speed / spacing) ** 2,
                    np.asarray(volume, dtype=float))
 
 

@@ -127,6 +127,33 @@ def neighbours(targets: np.ndarray, sources: np.ndarray, r: float):
     return indptr, indices.astype(np.int64)
 
 
+class SingularFit(ValueError):
+    """A target whose moment matrix is singular (``index``: its position in
+    the chunk given to :func:`fit_weights`)."""
+
+    def __init__(self, index: int):
+        super().__init__(f"singular moment matrix at target {index}")
+        self.index = index
+
+
+def fit_weights(rows: np.ndarray, w: np.ndarray, basis: np.ndarray, n: int, max_cond: float):
+    """The moving-least-squares weights of stored neighbours: with the basis
+    ``P_J`` (rows of ``basis``) and kernel weights ``w_J`` of the neighbours
+    of target ``rows[J]``, ``M = sum_J w_J P_J P_J^T`` per target and the
+    coefficients ``M^-1 w_J P_J``.  Returns ``(coefficients (nnz, m), M (n, m,
+    m))``; raises :class:`SingularFit` for the first target whose condition
+    number is not finite or above ``max_cond``."""
+    m = basis.shape[1]
+    moments = np.zeros((n, m, m))
+    np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
+    cond = np.linalg.cond(moments)
+    bad = np.flatnonzero(~np.isfinite(cond) | (cond > max_cond))
+    if bad.size:
+        raise SingularFit(int(bad[0]))
+    coeff = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, :, 0]
+    return coeff, moments
+
+
 def build_operator(
     targets: np.ndarray,
     sources: np.ndarray,
@@ -158,17 +185,14 @@ def build_operator(
         rel = (sources[cols] - targets[start:stop][rows]) / h  # (nnz, dim)
         w = volumes[cols] * cubic_spline(np.linalg.norm(rel, axis=1), h, dim)
         basis = np.concatenate([np.ones((rel.shape[0], 1)), rel], axis=1)  # P_J
-        moments = np.zeros((stop - start, dim + 1, dim + 1))
-        np.add.at(moments, rows, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
-        cond = np.linalg.cond(moments)
-        bad = np.flatnonzero(~np.isfinite(cond) | (cond > 1e10))
-        if bad.size:
-            i = start + bad[0]
+        try:
+            coeff, moments = fit_weights(rows, w, basis, stop - start, max_cond=1e10)
+        except SingularFit as exc:
+            i = start + exc.index
             raise ValueError(
                 f"corrected kernel is singular at target {i} (x = {targets[i].tolist()}): "
-                f"{counts[bad[0]]} neighbours within 2h = {SUPPORT * h:g}; increase h_factor"
-            )
-        coeff = np.linalg.solve(moments[rows], (w[:, None] * basis)[:, :, None])[:, :, 0]
+                f"{counts[exc.index]} neighbours within 2h = {SUPPORT * h:g}; increase h_factor"
+            ) from None
         interp[lo:hi] = coeff[:, 0]
         grad[lo:hi] = coeff[:, 1:] / h
         positive[lo:hi] = w / moments[rows, 0, 0]
