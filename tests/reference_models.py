@@ -32,12 +32,15 @@ def cam_clay_flow(t, state, prm):
     p = -np.trace(t) / 3
     s = t + p * I3
     q = np.sqrt(1.5 * np.sum(s * s))
-    p = max(p, prm.get("p_min_ratio", 1e-3) * pc)
+    p_min = prm.get("p_min_ratio", 0.02) * pc
+    cut = p < p_min
+    p = max(p, p_min)
     M = prm["M"]
     f = p + q**2 / (M**2 * p)
     if f <= pc:
         return np.zeros((3, 3)), np.zeros(2)
-    n = -(1 - q**2 / (M**2 * p**2)) / 3 * I3 + 3 * s / (M**2 * p)
+    # in the cut-off F = F(p_min, q) does not depend on p: dF/dsigma is deviatoric
+    n = (0.0 if cut else -(1 - q**2 / (M**2 * p**2)) / 3) * I3 + 3 * s / (M**2 * p)
     eps = prm["gamma"] * ((f - pc) / pc) ** prm.get("N", 1.0) * n
     pc_dot = pc * (1 + prm["e0"]) / (prm["lambda"] - prm["kappa"]) * (-np.trace(eps))
     return eps, np.array([pc_dot, np.sqrt(2 / 3 * np.sum(eps * eps))])

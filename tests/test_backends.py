@@ -87,7 +87,8 @@ def test_kernel_jacobian_matches_central_differences(name, prm):
             fd[:, b] = (out[0] - out[1]) / (2.0 * h)
         assert np.abs(fd - jac).max() <= 1e-6 * np.abs(jac).max(), i
         checked += 1
-        cut += name == "perzyna_cam_clay" and -(sig[:3].sum()) / 3 < 1e-3 * q[i, 0]
+        cut += name == "perzyna_cam_clay" and \
+            -(sig[:3].sum()) / 3 < m.Parameters(**prm).p_min_ratio * q[i, 0]
     assert checked > 100
     if name == "perzyna_cam_clay":
         assert cut > 5  # the tension cut-off branch is among them
@@ -96,8 +97,8 @@ def test_kernel_jacobian_matches_central_differences(name, prm):
 @pytest.mark.parametrize("name, prm, sigma, q, tau", [
     ("perzyna_von_mises", {**VM, "N": 1.0}, (-4.5e8, 1e7, 5e7), (0.01,), 3e-6),
     ("perzyna_cam_clay", CC, (-4e5, -1e5, 1.5e5), (4e5, 0.0), 3e-5),
-    # a state in tension, on the cut-off branch, 1e3 times stiffer
-    ("perzyna_cam_clay", CC, (2e4, -1e4, 3e4), (6e5, 0.0), 3e-5),
+    # a state in tension, on the cut-off branch
+    ("perzyna_cam_clay", CC, (8e4, -4e4, 9e4), (6e5, 0.0), 3e-5),
 ])
 def test_relaxation_matches_radau(name, prm, sigma, q, tau):
     """ROS3P at rtol 1e-8 over one relaxation interval against Radau at 1e-12,

@@ -146,27 +146,51 @@ def test_relaxation_holds_zero_prescribed_stress():
     assert lost > 0 and work == pytest.approx(lost, rel=1e-10)
 
 
-def _pulled(coupling, n=(11, 21), end=0.01):
-    """The half soil sample pulled at the top (ramp to +1 m/s in 0.05 s): the
-    Cam-Clay tension cut-off (docs/stability.md)."""
+def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05):
+    """The half soil sample pulled at the top (v_y a ramp to ``velocity`` in
+    ``t0``): the Cam-Clay tension cut-off (docs/stability.md).  Returns the
+    simulation, advanced to ``end``."""
     case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
     case.geometry.nx, case.geometry.ny = n
     case.time.end = end
-    case.boundary[2].velocity["y"] = tsph.loads.RampLoad(kind="ramp", value=1.0, t0=0.05)
+    case.boundary[2].velocity["y"] = tsph.loads.RampLoad(kind="ramp", value=velocity, t0=t0)
     case.numerics.source_coupling = coupling
     sim = tsph.Simulation(case)
     sim.advance()
-    e = sim.energy()
-    assert sim.real.state[:, 1].max() > 1e-3  # it yields
-    return (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"]
+    assert sim.real.state[:, 1].max() > 1e-2  # it yields
+    return sim
 
 
-def test_taylor_coupling_balances_the_pulled_sample_better_than_split():
-    """Pulled, the split coupling's elastic update moves the body with the
-    unrelaxed stress of the cut-off: at 11 x 21 to 0.01 s it creates 9.2 % of
-    the work (measured: 1.0924), the compiled taylor coupling 4.4 % (1.0441).
-    Both fall with refinement (21 x 41: 1.042 and 1.035; 41 x 81: 0.994 and
-    1.008), so it is a discretisation error, which the in-step source halves."""
-    split, taylor = _pulled("split"), _pulled("taylor")
-    assert abs(taylor - 1) < 0.05
-    assert abs(taylor - 1) < 0.6 * abs(split - 1), (split, taylor)
+def test_pulled_sample_balances_energy():
+    """[stress] acceptance 3, the ramp: pulled to +1 m/s in 0.05 s, to 0.1 s,
+    the default (split) coupling balances to 5 % and the taylor coupling to
+    1 % (measured at 11 x 21: 1.037 and 1.0009; with the earlier cut-off,
+    1.80 to 0.1 s and a pc driven to zero).  The cut-off's flow is
+    deviatoric, so pc stays at pc0 where the sample is pulled."""
+    for coupling, bound in (("split", 0.05), ("taylor", 0.01)):
+        sim = _pulled(coupling)
+        assert abs(sim.balance() - 1) < bound, (coupling, sim.balance())
+        assert sim.real.state[:, 0].min() == pytest.approx(CC["pc0"])
+
+
+@pytest.mark.stress
+def test_pulled_sample_matches_the_fe_oracle():
+    """The pulled ramp against the independent FE oracle (tests/fe_oracle.py,
+    Q9 elements whose nodes are the 11 x 21 particles, the same model's
+    source at the Gauss points, 12 s): external work and dissipation at
+    0.1 s.  Measured: FE W = 3,956 J/m; tsph taylor 3,954 (0.05 %), split
+    4,043 (2.2 %, its stiff-limit splitting error, docs/stability.md)."""
+    import fe_oracle as fo
+    from tsph_models.perzyna_cam_clay import PerzynaCamClay
+
+    prm = PerzynaCamClay.Parameters(**CC)
+    fe = fo.run(0.5, 1.0, 5, 10, t_out=(0.1,), model=PerzynaCamClay, parameters=prm, rtol=1e-5,
+                boundary={"bottom": {"velocity": {"x": 0.0, "y": 0.0}},
+                          "left": {"velocity": {"x": 0.0}},
+                          "top": {"velocity": {"x": 0.0, "y": lambda t: min(t / 0.05, 1.0)}}})
+    w_fe, d_fe = fe.energy.external_work[-1], fe.energy.dissipation[-1]
+    assert abs(fe.energy.balance()[-1] - 1) < 1e-6
+    for coupling, bound in (("taylor", 0.005), ("split", 0.04)):
+        sim = _pulled(coupling)
+        assert abs(sim.energy()["external_work"] / w_fe - 1) < bound, coupling
+        assert abs(sim.vp_dissipation / d_fe - 1) < 2 * bound, coupling

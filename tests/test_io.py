@@ -251,8 +251,9 @@ def test_point_whose_source_cannot_be_integrated_exits_3(capsys, monkeypatch):
     from tsph_core import point
 
     monkeypatch.setattr(point, "MAX_STEPS", 1)
+    # the cut-off at ratio 1e-3, where it is stiffest, entered in the first step
     params = dict(density=2000, E=8e7, nu=0.3, gamma=20, N=1, pc0=6e5, e0=1, kappa=0.08, M=1.2,
-                  **{"lambda": 1})
+                  p_min_ratio=1e-3, **{"lambda": 1})
     argv = ["point", "perzyna_cam_clay", "--strain-rate", "0.6", "0.4", "0.8", "--t-end", "0.05",
             "--steps", "100"] + [a for k, v in params.items() for a in ("--param", f"{k}={v}")]
     assert main(argv) == 3

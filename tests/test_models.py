@@ -160,10 +160,38 @@ def _on_surface(rng, M, pc, n=50):
     return np.array(out)
 
 
+def test_cam_clay_cut_off_flow_is_deviatoric_and_keeps_pc(rng):
+    """Below p_min_ratio pc, F = F(p_min, q) does not depend on p: the flow is
+    deviatoric, normal to the cylinder q = q_t, dissipates, and leaves pc as
+    it is (it has no volumetric part to harden or soften with)."""
+    prm = PerzynaCamClay.Parameters(**CC)
+    pc = 5e5
+    p_min = prm.p_min_ratio * pc
+    q_t = prm.M * np.sqrt(p_min * (pc - p_min))
+    stress = rng.normal(size=(200, 3)) * 3 * q_t
+    p, s, q = tsph.model.invariants(stress)
+    keep = (p < p_min) & (q > 1.01 * q_t)
+    assert keep.sum() > 50
+    stress, p, s, q = stress[keep], p[keep], s[keep], q[keep]
+    ep, rates = PerzynaCamClay.source(prm, stress, np.tile([pc, 0.0], (len(stress), 1)))
+    ep4 = np.column_stack([ep[:, 0], ep[:, 1], -(ep[:, 0] + ep[:, 1]), ep[:, 2] / 2])
+    # eps_zz of plane stress closes the trace: it is -(xx + yy) exactly when deviatoric
+    phi = prm.gamma * ((p_min + q**2 / (prm.M**2 * p_min)) / pc - 1.0)
+    np.testing.assert_allclose(ep4, (3 * phi / (prm.M**2 * p_min))[:, None] * s,
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(rates[:, 0], 0.0)
+    work = np.einsum("ij,ij->i", stress, ep)
+    np.testing.assert_allclose(work, 2 * phi * q**2 / (prm.M**2 * p_min), rtol=1e-10)
+    assert np.all(work > 0)
+
+
 def test_cam_clay_flow_is_normal_to_the_surface(rng):
     prm = PerzynaCamClay.Parameters(**CC)
     pc = 5e5
     stress = _on_surface(rng, prm.M, pc)
+    # the ellipse, not the cut-off below p_min_ratio pc (test below)
+    stress = stress[-(stress[:, 0] + stress[:, 1]) / 3 > prm.p_min_ratio * pc]
+    assert len(stress) > 30
     # just outside the surface, so that the flow is non-zero
     ep, _ = PerzynaCamClay.source(prm, stress * (1 + 1e-9), np.tile([pc, 0.0], (len(stress), 1)))
 
@@ -218,8 +246,8 @@ def test_cam_clay_tension_cut_off():
     prm = PerzynaCamClay.Parameters(**CC)
     state = np.array([[CC["pc0"], 0.0]])
     assert not PerzynaCamClay.active(prm, np.array([[1e3, 1e3, 0.0]]), state)[0]
-    assert PerzynaCamClay.active(prm, np.array([[1e5, 1e5, 0.0]]), state)[0]
-    ds = tsph.material_point("perzyna_cam_clay", CC, 0.01, 0.1, 2000)
+    assert PerzynaCamClay.active(prm, np.array([[2e5, 2e5, 0.0]]), state)[0]
+    ds = tsph.material_point("perzyna_cam_clay", CC, 0.02, 0.1, 2000)
     sigma = ds.stress_xx.values
     assert np.isfinite(sigma).all()
     # the cut-off surface in uniaxial tension: q = sigma, F(p_min) = pc gives
@@ -237,8 +265,10 @@ def test_cam_clay_tension_cut_off():
 def test_tension_cut_off_path_matches_radau_at_5000_steps(backend, bound):
     """[accuracy] acceptance 5: a plane-stress path that starts in tension,
     eps_dot = (0.6, 0.4, 0.8) 1/s for 0.05 s at gamma = 20.  It yields in the
-    tension cut-off, where the flow is about 1e3 times stiffer than beside it
-    and turns within microseconds, and ends on the dry side in compression.
+    tension cut-off and stays there (its flow is deviatoric).  With the
+    earlier cut-off (ratio 1e-3, volumetric flow), 1e3 times stiffer than
+    the surface beside it, the path turned within microseconds and ended in
+    compression.
     With 5,000 steps (dt = 1e-5 s, a sixth of the wave step) the driver was
     81 % off in stress: one backward Euler step per step landed on another
     point of the yield surface.  The error-controlled implicit integration
@@ -261,11 +291,13 @@ def test_tension_cut_off_path_matches_radau_at_5000_steps(backend, bound):
         q = ds[name].values[::50]
         assert abs(q[-1] - q_ref[-1, k]) < 1e-6 * abs(q_ref[-1, k])
         assert np.abs(q - q_ref[:, k]).max() < bound * np.abs(q_ref[:, k]).max()
-    # the path does go through the cut-off: it starts in tension (p < 0) and
-    # yields there, then ends in compression on the dry side
+    # the path does go through the cut-off: it starts in tension (p < 0),
+    # yields there and stays, with pc unchanged
     p = -(s[:, 0] + s[:, 1]) / 3
     first_yield = np.argmax(ds["ebar_vp"].values > 0)
-    assert p[first_yield - 1] < 0 and p[-1] > 0
+    assert 0 < first_yield < len(p) - 1
+    assert np.all(p[first_yield - 1:] < 0)
+    np.testing.assert_array_equal(ds["pc"].values, CC["pc0"])
 
 
 def test_explicit_substep_that_leaves_the_stability_interval_is_redone():
@@ -273,8 +305,10 @@ def test_explicit_substep_that_leaves_the_stability_interval_is_redone():
     step: the stiffness estimate at the start (elastic: zero) plans one
     explicit substep; the check after the fact sees lambda h far above 2
     and the particle is integrated again implicitly, ending within 1e-4 of
-    Radau instead of being thrown off."""
-    prm = PerzynaCamClay.Parameters(**CC)
+    Radau instead of being thrown off.  With the cut-off at p_min_ratio 1e-3,
+    where its flow is stiffest."""
+    cc = {**CC, "p_min_ratio": 1e-3}
+    prm = PerzynaCamClay.Parameters(**cc)
     D = elastic_matrix(CC["E"], CC["nu"], 2)
     rate = np.array([[0.6, 0.4, 0.8]])
     tau = 1e-4
@@ -291,7 +325,7 @@ def test_explicit_substep_that_leaves_the_stability_interval_is_redone():
     finally:
         source.adaptive_implicit = orig
     assert redone == [1]
-    s_ref, q_ref = ref.reference(ref.cam_clay_flow, CC, rate[0], tau, s0[0], q0[0],
+    s_ref, q_ref = ref.reference(ref.cam_clay_flow, cc, rate[0], tau, s0[0], q0[0],
                                  np.array([0.0, tau]))
     assert np.abs(s1[0] - s_ref[-1]).max() < 1e-4 * np.abs(s_ref[-1]).max()
 

@@ -147,8 +147,8 @@ class Numerics(_Strict):
         "splitting: pointwise relaxation of the real particles for dt/2 before and after "
         "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13: "
         "on the compiled backend, each virtual and real particle integrated by ROS3P at its "
-        "step's strain rate, for models with a kernel; more accurate in the Cam-Clay tension "
-        "cut-off, where it costs 8-10 times split; docs/stability.md)",
+        "step's strain rate, for models with a kernel; more accurate where the source is "
+        "stiff, as in a pulled Cam-Clay sample; docs/stability.md)",
     )
     hourglass: Real = Field(
         default=0.0, ge=0.0, le=1.0,

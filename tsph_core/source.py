@@ -20,9 +20,10 @@ used for the half-step predictor of step 1) or the explicit midpoint rule
 ``lambda h <= z`` (``[numerics] source_substep_limit``, default 1) inside
 the stability regions of both (2 for each).  The estimate at the start of a
 step cannot see a stiffness that rises within it (a state entering the
-Cam-Clay tension cut-off is about 1e3 times stiffer than one beside it), so
-every explicit substep is checked after the fact and a particle that left
-the stability interval is integrated again.  Where ``lambda tau`` exceeds
+Cam-Clay tension cut-off at ``p_min_ratio`` 1e-3 is about 1e3 times
+stiffer than one beside it), so every explicit substep is checked after
+the fact and a particle that left the stability interval is integrated
+again.  Where ``lambda tau`` exceeds
 IMPLICIT_ABOVE, or the check fails, the particle is integrated by
 :func:`adaptive_implicit`: backward Euler with step doubling and local
 error control, which never accepts a Newton iteration that did not converge.
@@ -220,9 +221,9 @@ def subcycle(model, parameters, elastic, stress, state, strain_rate, tau, m, met
     between its stages and its end, ``|f(y_b) - f(y_a)| / |y_b - y_a|``
     (scaled), must keep ``lambda h`` inside the method's stability interval
     (``<= 2``), and the result must be finite.  The stiffness can rise far
-    within a step (a state entering the Cam-Clay tension cut-off is about
-    1e3 times stiffer than one beside it), which no estimate at the start
-    of the step sees.  A particle that fails is integrated again from its
+    within a step (a state entering the Cam-Clay tension cut-off at
+    ``p_min_ratio`` 1e-3 is about 1e3 times stiffer than one beside it),
+    which no estimate at the start of the step sees.  A particle that fails is integrated again from its
     initial state by :func:`adaptive_implicit`.
     ``rtol`` is the local error tolerance of the implicit path.
     Returns the new ``(stress, state)``; the caller forms the viscoplastic

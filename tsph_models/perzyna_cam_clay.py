@@ -30,7 +30,9 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     With ``p_eff = max(p, p_min_ratio pc)``, ``r = q^2/(M^2 p_eff^2)``,
     ``F = p_eff (1 + r)``, ``phi = gamma <F/pc - 1>^N``:
     ``eps_vp = phi (3 s/(M^2 p_eff) - (1 - r)/3 I)``,
-    ``pc_dot = pc K phi (1 - r)`` with ``K = (1 + e0)/(lambda - kappa)``, and
+    ``pc_dot = pc K phi (1 - r)`` with ``K = (1 + e0)/(lambda - kappa)``; in
+    the cut-off (``p < p_min_ratio pc``) F does not depend on p, so the flow
+    is ``phi 3 s/(M^2 p_eff)`` alone and ``pc_dot = 0``; and
     ``ebar_dot = sqrt(2/3 eps_vp : eps_vp)``.  The derivatives follow by the
     chain rule through ``p_eff``, ``r``, ``F`` and ``phi`` (on the cut-off
     branch ``p_eff`` depends on ``pc``, not on ``sigma``); the shear column
@@ -61,12 +63,14 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     linear = n_exp == 1.0
     phi = gamma * (x if linear else x**n_exp)
     a = 3.0 * phi / (m2 * peff)
-    iso = phi * (1.0 - ratio) / 3.0
+    # the cut-off's F does not depend on p: its flow is deviatoric
+    iso = 0.0 if cut else phi * (1.0 - ratio) / 3.0
     for c in range(4):
         ep[c] = a * s[c] - (iso if c < 3 else 0.0)
     ee = ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2] + 2.0 * ep[3] * ep[3]
     ebar = np.sqrt(2.0 / 3.0 * ee)
-    qd[0] = kh * pc * phi * (1.0 - ratio)
+    # times the state's own pc, not the floored one, so that pc stays positive
+    qd[0] = 3.0 * kh * q[0] * iso
     qd[1] = ebar
     if not want_jac:
         return True
@@ -85,7 +89,7 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
         df = dpeff * (1.0 + ratio) + peff * dratio
         dphi = dphi_dx * (df / pc - f * dpcb / (pc * pc))
         da = 3.0 * dphi / (m2 * peff) - a * dpeff / peff
-        diso = (dphi * (1.0 - ratio) - phi * dratio) / 3.0
+        diso = 0.0 if cut else (dphi * (1.0 - ratio) - phi * dratio) / 3.0
         for c in range(4):
             ds = 0.0
             if b < 4:
@@ -94,7 +98,7 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
                 if c < 3 and b < 3:
                     ds -= 1.0 / 3.0
             jac[c, b] = da * s[c] + a * ds - (diso if c < 3 else 0.0)
-        jac[4, b] = kh * (dpcb * phi * (1.0 - ratio) + pc * (dphi * (1.0 - ratio) - phi * dratio))
+        jac[4, b] = 3.0 * kh * ((1.0 if b == 4 else 0.0) * iso + q[0] * diso)
         if ebar > 0.0:
             de = ep[0] * jac[0, b] + ep[1] * jac[1, b] + ep[2] * jac[2, b] + 2.0 * ep[3] * jac[3, b]
             jac[5, b] = 2.0 / 3.0 * de / ebar
@@ -116,25 +120,31 @@ class PerzynaCamClay:
       softens on the dry side ``q > M p``;
     * ``ebar_vp = integral sqrt(2/3 eps_dot_vp : eps_dot_vp) dt``.
 
-    **Tension and p -> 0** (a modelling choice, a tension cut-off): F and
-    dF/dsigma are evaluated at ``p_eff = max(p, p_min_ratio * pc)``.  For
-    ``p < p_eff`` the surface continues as ``q = M sqrt(p_eff (pc - p_eff))``
-    (about 0.04 pc for the default ratio 1e-3): tensile states below it are
-    elastic, those above it flow back towards it, so the stress stays
-    bounded and the source finite for any stress.  The flow there is very
-    stiff (it scales like ``(q/p_eff)^4``, about 1e3 times the stiffness
-    beside the cut-off).  Why a cut-off: the modified Cam-Clay ellipse has
-    no strength at ``p = 0`` and its gradient carries ``1/p``, so without a
-    floor the source is unbounded as a state unloads through ``p = 0``,
-    which happens at free sides and in the unloading wake of the impact.
-    The core checks every explicit substep after the fact and integrates a
-    particle that enters the cut-off within a step implicitly, under error
-    control (tsph_core/source.py, docs/numerics.md).  ``pc`` is floored at
-    ``1e-12 pc0`` in the overstress ratio.
+    **Tension and p -> 0** (a modelling choice, a tension cut-off): F is
+    evaluated at ``p_eff = max(p, p_min_ratio * pc)``.  For ``p < p_eff`` the
+    surface continues as the cylinder ``q = q_t = M sqrt(p_eff (pc - p_eff))``
+    (0.17 pc for the default ratio 0.02; the uniaxial compressive strength
+    is 0.41 pc): tensile states below it are elastic, those above it flow
+    back towards it.  There F depends on q alone, so its flow
+    ``dF/dsigma = 3 s/(M^2 p_eff)`` is deviatoric (associated: the
+    dissipation ``2 phi q^2/(M^2 p_eff)`` is positive) and, with no
+    volumetric plastic strain, ``pc`` does not change.  Why a cut-off: the
+    modified Cam-Clay ellipse has no strength at ``p = 0`` and its gradient
+    carries ``1/p``, so without a floor the source is unbounded as a state
+    unloads through ``p = 0``, which happens at free sides, in the unloading
+    wake of the impact and wherever the sample is pulled.  Why this one
+    (docs/numerics.md, "The tension cut-off"): the earlier cut-off, at ratio
+    1e-3 with the volumetric flow of the ellipse at ``p_eff``, was about
+    1e3 times stiffer than the surface beside it, drove ``pc`` to zero in
+    finite time in tension (the independent FE oracle overflowed on the
+    same pulled sample) and let a relaxation from tension overshoot into
+    compression.  ``pc`` is floored at ``1e-12 pc0`` in the overstress
+    ratio; its rate is proportional to the state's own ``pc``, so an exact
+    integration keeps it positive.
     """
 
     name = "perzyna_cam_clay"
-    version = "1.0"
+    version = "2.0"
     #: parameters of the contract's probe (tsph_core.contract): the seed's soil
     example = dict(density=2000.0, E=8e7, nu=0.3, gamma=20.0, N=1.0, pc0=6e5, e0=1.0,
                    kappa=0.08, M=1.2, **{"lambda": 1.0})
@@ -152,7 +162,7 @@ class PerzynaCamClay:
                                description="slope of the normal compression line in e-ln p [-]")
         kappa: float = Field(gt=0, description="slope of the swelling line in e-ln p [-]")
         M: float = Field(gt=0, description="slope of the critical state line in p-q [-]")
-        p_min_ratio: float = Field(default=1e-3, gt=0, lt=1,
+        p_min_ratio: float = Field(default=0.02, gt=0, lt=1,
                                    description="tension cut-off: F is evaluated at p >= p_min_ratio pc [-]")
 
         @model_validator(mode="after")
@@ -188,9 +198,12 @@ class PerzynaCamClay:
         phi = prm.gamma * np.maximum((f - pc) / pc, 0.0) ** prm.N
         # dF/dsigma = -(1/3)(1 - q^2/(M^2 p^2)) I + 3 s / (M^2 p)
         rate4 = (3.0 * phi / (prm.M**2 * p))[:, None] * s
-        rate4[:, :3] -= (phi * (1.0 - ratio) / 3.0)[:, None]
-        volumetric = phi * (1.0 - ratio)  # -tr(eps_dot_vp), compression positive
-        pc_rate = pc * (1.0 + prm.e0) / (prm.lambda_ - prm.kappa) * volumetric
+        # -tr(eps_dot_vp), compression positive; none in the cut-off, whose F
+        # does not depend on p
+        cut = invariants(stress)[0] < prm.p_min_ratio * pc
+        volumetric = np.where(cut, 0.0, phi * (1.0 - ratio))
+        rate4[:, :3] -= (volumetric / 3.0)[:, None]
+        pc_rate = state[:, 0] * (1.0 + prm.e0) / (prm.lambda_ - prm.kappa) * volumetric
         rates = np.column_stack([pc_rate, equivalent_rate(rate4)])
         return engineering_rate(rate4, stress.shape[1]), rates
 
