@@ -1,19 +1,18 @@
-"""Energy balance of the Cam-Clay half sample pulled in tension, split against
-taylor coupling, under refinement.
+"""Energy balance of the Cam-Clay half sample pulled in tension against
+pushed, split against taylor coupling ([stress] acceptance 3).
 
 The half soil sample of examples/soil_half.toml with its top pulled up
-(v_y a ramp to +1 m/s in 0.05 s) instead of pushed, at 11 x 21, 21 x 41 and
-41 x 81, to 0.01 and 0.02 s, and pushed at 21 x 41 for scale.  For each
+(v_y = +1 m/s, a ramp in 0.05 s to 0.1 s, and a 10 m/s step to 0.02 s) or
+pushed down (the same with v_y < 0), at 11 x 21 and 21 x 41.  For each
 case and each ``[numerics] source_coupling`` (compiled backend, one
 thread), side by side in this process: (kinetic + strain + dissipated) /
-external work, its parts, the largest ebar_vp and the wall time of the run
-(each case is stepped once before timing, so compilation is not timed).
-The tension cut-off of the model makes the source 1e3 times stiffer than
-beside it (docs/numerics.md); docs/stability.md discusses the results.
+external work, its parts, the smallest pc, the largest ebar_vp and the wall
+time of the run (each case is stepped once before timing, so compilation
+is not timed).  docs/stability.md discusses the results.
 
     python benchmarks/tension_balance.py [--quick]
 
-``--quick``: 11 x 21 to 0.01 s only.  Writes
+``--quick``: 11 x 21 only.  Writes
 benchmarks/results/tension_balance.{json,txt}.
 """
 from __future__ import annotations
@@ -30,28 +29,30 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
 
-def run(n, end, velocity, coupling):
+def run(n, end, velocity, t0, coupling):
     case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
     case.geometry.nx, case.geometry.ny = n
     case.time.end = end
     (top,) = [b for b in case.boundary if b.side == "top"]
-    top.velocity["y"] = RampLoad(kind="ramp", value=velocity, t0=0.05)
+    top.velocity["y"] = RampLoad(kind="ramp", value=velocity, t0=t0)
     case.numerics.source_coupling = coupling
     case.numerics.threads = 1
+    load = "ramp" if t0 > 1e-6 else "step"
     tsph.Simulation(case).step(1)  # compile / load every kernel first
     sim = tsph.Simulation(case)
-    t0 = time.perf_counter()
+    start = time.perf_counter()
     outcome = "completed"
     try:
         sim.advance()
     except tsph.NumericalFailure as exc:
         outcome = str(exc)
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - start
     e = sim.energy()
     return {"nx": n[0], "ny": n[1], "end": end, "velocity": velocity, "coupling": coupling,
+            "load": load, "time_reached": sim.time,
             "outcome": outcome, "wall_s": wall, "kinetic": e["kinetic"], "strain": e["strain"],
             "vp_dissipation": sim.vp_dissipation, "external_work": e["external_work"],
-            "balance": (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"],
+            "balance": sim.balance(), "min_pc": float(sim.real.state[:, 0].min()),
             "max_ebar_vp": float(sim.real.state[:, 1].max())}
 
 
@@ -59,26 +60,30 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
-    cases = [((11, 21), 0.01, 1.0)] if a.quick else [
-        ((11, 21), 0.01, 1.0), ((21, 41), 0.01, 1.0), ((41, 81), 0.01, 1.0),
-        ((11, 21), 0.02, 1.0), ((21, 41), 0.02, 1.0), ((41, 81), 0.02, 1.0),
-        ((21, 41), 0.02, -1.0)]
+    lattices = [(11, 21)] if a.quick else [(11, 21), (21, 41)]
+    loads = [(0.1, 1.0, 0.05), (0.02, 10.0, 1e-9)]  # (end, |v|, ramp time; 1e-9 s: a step)
     rows, lines = [], []
-    head = (f"{'lattice':>8} {'end [s]':>7} {'load':>6} {'coupling':>8} {'balance':>8} "
-            f"{'K':>8} {'U':>8} {'D':>8} {'W':>8} {'ebar_max':>9} {'wall [s]':>8}")
+    head = (f"{'lattice':>8} {'load':>10} {'coupling':>8} {'balance':>8} {'K':>8} {'U':>8} "
+            f"{'D':>8} {'W':>8} {'min pc':>8} {'ebar_max':>8} {'wall [s]':>8} {'pull/push':>9}")
     print(head)
     lines.append(head)
-    for n, end, v in cases:
-        for coupling in ("split", "taylor"):
-            r = run(n, end, v, coupling)
-            rows.append(r)
-            line = (f"{n[0]:>3} x {n[1]:<3} {end:>7g} {'pull' if v > 0 else 'push':>6} "
-                    f"{coupling:>8} {r['balance']:>8.4f} {r['kinetic']:>8.3g} {r['strain']:>8.3g} "
-                    f"{r['vp_dissipation']:>8.3g} {r['external_work']:>8.3g} "
-                    f"{r['max_ebar_vp']:>9.3g} {r['wall_s']:>8.2f}"
-                    + ("" if r["outcome"] == "completed" else f"  {r['outcome']}"))
-            print(line, flush=True)
-            lines.append(line)
+    for n in lattices:
+        for end, v, t0 in loads:
+            for coupling in ("split", "taylor"):
+                wall = {}
+                for sign in (1.0, -1.0):
+                    r = run(n, end, sign * v, t0, coupling)
+                    rows.append(r)
+                    wall[sign] = r["wall_s"]
+                    ratio = f"{wall[1.0] / wall[-1.0]:>9.2f}" if sign < 0 else " " * 9
+                    name = f"{'pull' if sign > 0 else 'push'} {r['load']}"
+                    line = (f"{n[0]:>3} x {n[1]:<3} {name:>10} {coupling:>8} {r['balance']:>8.4f} "
+                            f"{r['kinetic']:>8.4g} {r['strain']:>8.4g} {r['vp_dissipation']:>8.4g} "
+                            f"{r['external_work']:>8.4g} {r['min_pc']:>8.3g} "
+                            f"{r['max_ebar_vp']:>8.3g} {r['wall_s']:>8.2f} {ratio}"
+                            + ("" if r["outcome"] == "completed" else f"  {r['outcome'][:90]}"))
+                    print(line, flush=True)
+                    lines.append(line)
     if not a.quick:
         OUT.mkdir(exist_ok=True)
         (OUT / "tension_balance.json").write_text(json.dumps(rows, indent=1))
