@@ -76,6 +76,23 @@ def test_a_restart_from_another_case_exits_2(tmp_path, capsys):
     assert "--restart" in capsys.readouterr().err
 
 
+def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
+    """The same case under another version of its model (Cam-Clay 2.0 changed
+    the tension cut-off) is other physics: refused, naming both versions."""
+    import netCDF4
+
+    out = tmp_path / "short.nc"
+    assert main(["run", str(HALF), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
+    with netCDF4.Dataset(out, "a") as nc:
+        assert nc.getncattr("model_version") == "2.0"
+        nc.setncattr("model_version", "1.0")
+    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+                 str(out), "--set", "time.end=0.002"]) == 2
+    err = capsys.readouterr().err
+    assert "written by version 1.0 of model 'perzyna_cam_clay', and this is version 2.0" in err
+    assert "Traceback" not in err
+
+
 def test_a_restart_without_a_complete_snapshot_exits_2(tmp_path, capsys):
     """A kill inside the restart group's write leaves it without its
     step_count marker: refused, not read half-written."""

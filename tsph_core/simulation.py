@@ -312,6 +312,12 @@ class Simulation:
                 keys = _differing(theirs, ours)
                 raise ValueError(f"--restart {path}: it is the result of another case "
                                  f"({', '.join(keys[:5])} differ)")
+            # the same case under another version of the model is other physics
+            ours_v = str(getattr(self.model, "version", "unknown"))
+            theirs_v = nc.getncattr("model_version") if "model_version" in nc.ncattrs() else "?"
+            if theirs_v != ours_v:
+                raise ValueError(f"--restart {path}: it was written by version {theirs_v} of "
+                                 f"model {self.model.name!r}, and this is version {ours_v}")
             g = nc["restart"]
             arrays = {"velocity": self.real.velocity, "stress": self.real.stress,
                       "state": self.real.state, "displacement": self.displacement,
