@@ -94,6 +94,45 @@ def test_kernel_jacobian_matches_central_differences(name, prm):
         assert cut > 5  # the tension cut-off branch is among them
 
 
+def test_driven_source_holds_a_free_side_stress_and_matches_radau():
+    """The taylor coupling's in-step source at a free-side particle, sigma_xx
+    and sigma_xy held at zero: sigma' = D' (eps_dot - eps_vp) with D' the
+    Schur complement, against Radau on that ODE.  Driving with the full
+    elastic matrix instead drove the held components, which do not relax,
+    so that F grew without bound and pc collapsed at the free corners: the
+    taylor coupling stopped at step 900 of soil_half (exit 3)."""
+    from tsph_core import fused
+    from tsph_core.integrator import held_stiffness
+
+    m = registry.load("perzyna_cam_clay")
+    p = m.Parameters(**CC)
+    D = elastic_matrix(p.E, p.nu, 2)
+    Dh = held_stiffness(D, np.array([True, False, True]))
+    rate = np.array([[0.2, -8.0, -10.6]])  # at the loaded free corner of soil_half
+    start = np.array([[0.0, -4e5, 0.0]])
+    q0 = np.array([[4e5, 0.0]])
+    tau = 6e-5
+    assert m.active(p, start, q0)[0]
+    out = start + tau * rate @ Dh.T
+    q = q0.copy()
+    work, status = np.zeros(1), np.zeros(1, dtype=np.int64)
+    fused._compiled_source()(m.kernel, m.pack(p), np.ascontiguousarray(Dh[None]),
+                             np.zeros(1, dtype=np.int64), D, np.linalg.inv(D), np.ones(1),
+                             start, q, rate, tau, 1e-8, out, 0, work, status)
+    assert status[0] == pointwise.OK
+
+    def rhs(_, y):
+        ep, qd = m.source(p, y[None, :3], y[None, 3:])
+        return np.concatenate([Dh @ (rate[0] - ep[0]), qd[0]])
+
+    exact = solve_ivp(rhs, (0.0, tau), np.concatenate([start[0], q0[0]]), method="Radau",
+                      rtol=1e-12, atol=1e-9).y[:, -1]
+    assert out[0, 0] == 0.0 and out[0, 2] == 0.0
+    assert abs(out[0, 1] - exact[1]) < 1e-6 * abs(start[0, 1])
+    assert q[0, 0] == pytest.approx(exact[3], rel=1e-6)
+    assert abs(exact[1] - start[0, 1]) > 1e-2 * abs(start[0, 1])  # it does relax
+
+
 @pytest.mark.parametrize("name, prm, sigma, q, tau", [
     ("perzyna_von_mises", {**VM, "N": 1.0}, (-4.5e8, 1e7, 5e7), (0.01,), 3e-6),
     ("perzyna_cam_clay", CC, (-4e5, -1e5, 1.5e5), (4e5, 0.0), 3e-5),

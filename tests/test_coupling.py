@@ -164,7 +164,7 @@ def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05):
 def test_pulled_sample_balances_energy():
     """[stress] acceptance 3, the ramp: pulled to +1 m/s in 0.05 s, to 0.1 s,
     the default (split) coupling balances to 5 % and the taylor coupling to
-    1 % (measured at 11 x 21: 1.037 and 1.0009; with the earlier cut-off,
+    1 % (measured at 11 x 21: 1.037 and 1.0022; with the earlier cut-off,
     1.80 to 0.1 s and a pc driven to zero).  The cut-off's flow is
     deviatoric, so pc stays at pc0 where the sample is pulled."""
     for coupling, bound in (("split", 0.05), ("taylor", 0.01)):
@@ -173,12 +173,36 @@ def test_pulled_sample_balances_energy():
         assert sim.real.state[:, 0].min() == pytest.approx(CC["pc0"])
 
 
+def test_taylor_coupling_runs_the_seed_case():
+    """soil_half as shipped, with source_coupling = "taylor": its in-step
+    source drove the stress components held at zero on the free side with
+    the full elastic matrix, so that they grew without relaxing, F grew
+    without bound and pc collapsed at the loaded free corner: the run
+    stopped at step 900 (exit 3, "more than 5000 ROS3P steps").  Driven
+    with the held-stress stiffness it completes with the seed's two bands
+    (measured: 46.9 and 45.0 deg, balance 0.923, W 6,521 J/m against FE
+    5,895 at 21 x 41 nodes and split 6,960)."""
+    from tsph_core.bands import find_bands
+
+    case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
+    case.numerics.source_coupling = "taylor"
+    sim = tsph.Simulation(case)
+    sim.advance()
+    assert sim.real.state[:, 0].min() > 0
+    assert 0.9 < sim.balance() < 1.01
+    x, y = sim.real.x.T
+    bands = find_bands(x, y, sim.real.state[:, 1])
+    assert len(bands) == 2
+    for b in bands:
+        assert abs(b.inclination_deg - 45.0) < 3.0
+
+
 @pytest.mark.stress
 def test_pulled_sample_matches_the_fe_oracle():
     """The pulled ramp against the independent FE oracle (tests/fe_oracle.py,
     Q9 elements whose nodes are the 11 x 21 particles, the same model's
     source at the Gauss points, 12 s): external work and dissipation at
-    0.1 s.  Measured: FE W = 3,956 J/m; tsph taylor 3,954 (0.05 %), split
+    0.1 s.  Measured: FE W = 3,956 J/m; tsph taylor 3,949 (0.2 %), split
     4,043 (2.2 %, its stiff-limit splitting error, docs/stability.md)."""
     import fe_oracle as fo
     from tsph_models.perzyna_cam_clay import PerzynaCamClay

@@ -275,10 +275,13 @@ def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volum
     """The source inside a Taylor step (seed eqs. 12-13), particle by particle:
     from ``start[i]`` and ``q[i]``, integrate
 
-        sigma' = D eps_dot - D' eps_dot_vp(sigma, q),   q' = q_dot(sigma, q)
+        sigma' = D' (eps_dot - eps_dot_vp(sigma, q)),   q' = q_dot(sigma, q)
 
-    over ``tau`` at the strain rate ``rate[i]`` (``D = drive_stiff``; ``D' =
-    stiffs[stiff_id[i]]``, the held-stress stiffness), by :func:`driven`.
+    over ``tau`` at the strain rate ``rate[i]`` by :func:`driven`, with ``D' =
+    stiffs[stiff_id[i]]`` the particle's held-stress stiffness
+    (:func:`tsph_core.integrator.held_stiffness`): a component held at zero
+    (a free side) is neither driven nor relaxed, and its strain is free.
+    ``drive_stiff`` (the elastic matrix) sets the stress-scale floor.
     ``out[i, col:col + ns]`` holds the elastic update on entry and receives
     the stress; ``q[i]`` receives the state.  A particle below yield at both
     ends of its elastic path keeps the elastic update.  ``work[i]`` is the
@@ -302,8 +305,10 @@ def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volum
         for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
             status[i] = OK
             work[i] = 0.0
-            if not _load(kernel, prm, drive_stiff, start[i], out[i, col:col + ns], q[i], rate[i],
-                         y, drive, w):
+            # the drive D' eps_dot with the particle's own (held-stress) stiffness:
+            # a held component is neither driven nor relaxed
+            if not _load(kernel, prm, stiffs[stiff_id[i]], start[i], out[i, col:col + ns], q[i],
+                         rate[i], y, drive, w):
                 continue
             code = driven(kernel, prm, stiffs[stiff_id[i]], drive, y, ns, nq, tau, rtol, floor,
                           w, y0, zero)
