@@ -123,8 +123,9 @@ class PerzynaCamClay:
     **Tension and p -> 0** (a modelling choice, a tension cut-off): F is
     evaluated at ``p_eff = max(p, p_min_ratio * pc)``.  For ``p < p_eff`` the
     surface continues as the cylinder ``q = q_t = M sqrt(p_eff (pc - p_eff))``
-    (0.17 pc for the default ratio 0.02; the uniaxial compressive strength
-    is 0.41 pc): tensile states below it are elastic, those above it flow
+    (0.17 pc for the default ratio 0.02 and the seed's M = 1.2, whose
+    uniaxial compressive strength is 0.41 pc): tensile states below it are
+    elastic, those above it flow
     back towards it.  There F depends on q alone, so its flow
     ``dF/dsigma = 3 s/(M^2 p_eff)`` is deviatoric (associated: the
     dissipation ``2 phi q^2/(M^2 p_eff)`` is positive) and, with no
