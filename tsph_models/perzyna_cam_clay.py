@@ -181,9 +181,10 @@ class PerzynaCamClay:
     @staticmethod
     def _surface(parameters, stress, pc):
         p, s, q = invariants(stress)
-        peff = np.maximum(p, parameters.p_min_ratio * pc)
+        cut = p < parameters.p_min_ratio * pc  # the tension cut-off's branch
+        peff = np.where(cut, parameters.p_min_ratio * pc, p)
         ratio = q**2 / (parameters.M**2 * peff**2)
-        return peff, s, ratio, peff * (1.0 + ratio)  # F = p + q^2/(M^2 p)
+        return peff, s, ratio, peff * (1.0 + ratio), cut  # F = p + q^2/(M^2 p)
 
     @staticmethod
     def active(parameters, stress, state):
@@ -195,13 +196,12 @@ class PerzynaCamClay:
     def source(parameters, stress, state):
         prm = parameters
         pc = np.maximum(state[:, 0], 1e-12 * prm.pc0)
-        p, s, ratio, f = PerzynaCamClay._surface(prm, stress, pc)
+        p, s, ratio, f, cut = PerzynaCamClay._surface(prm, stress, pc)
         phi = prm.gamma * np.maximum((f - pc) / pc, 0.0) ** prm.N
         # dF/dsigma = -(1/3)(1 - q^2/(M^2 p^2)) I + 3 s / (M^2 p)
         rate4 = (3.0 * phi / (prm.M**2 * p))[:, None] * s
         # -tr(eps_dot_vp), compression positive; none in the cut-off, whose F
         # does not depend on p
-        cut = invariants(stress)[0] < prm.p_min_ratio * pc
         volumetric = np.where(cut, 0.0, phi * (1.0 - ratio))
         rate4[:, :3] -= (volumetric / 3.0)[:, None]
         pc_rate = state[:, 0] * (1.0 + prm.e0) / (prm.lambda_ - prm.kappa) * volumetric
