@@ -5,9 +5,10 @@ see the odd-even pattern along a free side that the virtual particles
 cannot see, and drive the run summary's warning.
 """
 import numpy as np
+import pytest
 
 import tsph_core as tsph
-from tsph_core import cli
+from tsph_core import cli, energy, hourglass
 
 from setups import boundary_set, elastic_case
 
@@ -97,3 +98,24 @@ def test_run_summary_warns_above_one_percent(capsys):
     cli._warn_spurious(sim)
     err = capsys.readouterr().err
     assert "spurious-mode energy" in err and "warning" in err
+
+
+@pytest.mark.parametrize("dim, hypothesis", [(1, None), (2, "plane_stress"), (2, "plane_strain")])
+def test_the_compiled_diagnostic_equals_the_reference_formula(dim, hypothesis):
+    """The compiled backend's spurious energy (tsph_core.fused.spurious) is
+    energy.spurious, the formula written over scipy.sparse, on random fields
+    (with a zig-zag on top, so that every term is far from zero)."""
+    sim = tsph.Simulation(elastic_case(dim, boundary_set("free", dim), n=N, n_bar=N,
+                                       hypothesis=hypothesis))
+    assert sim.case.numerics.backend == "compiled"
+    rng = np.random.default_rng(7)
+    r = sim.real
+    for f in (r.velocity, r.stress, sim.displacement, sim.strain):
+        f[:] = rng.standard_normal(f.shape)
+    ig = sim.integrator
+    expected = energy.spurious(hourglass.build(sim.scene.rv, sim.scene.vr, sim.scene.real.volume),
+                               sim.scene.rv, sim.scene.virtual.volume, sim.density, sim.elastic,
+                               sim.compliance, r.velocity, r.stress, sim.displacement, sim.strain)
+    assert expected > 0.1
+    assert ig.spurious_energy(r.velocity, r.stress, sim.displacement, sim.strain) == \
+        pytest.approx(expected, rel=1e-12)

@@ -364,6 +364,71 @@ def _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, f, a, b):
     _interpolate_into(vr_ptr, vr_idx, vr_w, a, b)
 
 
+@numba.njit(parallel=True, cache=True)
+def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virtual_volume,
+             density, compliance, D, velocity, stress, displacement, strain, u, a, b,
+             part_r, part_v):
+    """The spurious-mode energy of :func:`tsph_core.energy.spurious` (its
+    formula and reference implementation), from the CSR operators:
+    ``1/2 sum_r V_r [rho |H v|^2 + (H sigma) . C (H sigma)]``, ``H = I -
+    N_vr N_rv``, plus ``1/2 sum_v V_v e . D e`` with the hourglass strain
+    ``e = sym(G_rv u) - N_rv eps``.  Each particle's share goes to
+    ``part_r`` / ``part_v`` in parallel and is summed serially, so the value
+    does not depend on the thread count; ``u``, ``a`` and ``b`` are scratch
+    of shapes (n_real, dim + ns), (n_virtual, dim + ns) and (n_real, dim + ns)."""
+    nr, dim = velocity.shape
+    ns = stress.shape[1]
+    nv = rv_ptr.size - 1
+    for i in prange(nr):
+        for c in range(dim):
+            u[i, c] = velocity[i, c]
+        for c in range(ns):
+            u[i, dim + c] = stress[i, c]
+    _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
+    for i in prange(nr):
+        kin = 0.0
+        for c in range(dim):
+            h = u[i, c] - b[i, c]
+            kin += h * h
+        pot = 0.0
+        for c in range(ns):
+            hc = u[i, dim + c] - b[i, dim + c]
+            for e in range(ns):
+                pot += hc * compliance[c, e] * (u[i, dim + e] - b[i, dim + e])
+        part_r[i] = real_volume[i] * (density * kin + pot)
+    for ch in prange((nv + CHUNK - 1) // CHUNK):
+        g = np.empty((dim, dim))
+        e = np.empty(ns)
+        for j in range(ch * CHUNK, min(nv, (ch + 1) * CHUNK)):
+            g[:, :] = 0.0
+            e[:] = 0.0
+            for k in range(rv_ptr[j], rv_ptr[j + 1]):
+                src = rv_idx[k]
+                for c in range(dim):
+                    for d in range(dim):
+                        g[c, d] += displacement[src, c] * rv_g[k, d]
+                for c in range(ns):
+                    e[c] -= rv_w[k] * strain[src, c]
+            # the compact strain: du/dx in 1D, (xx, yy, 2 xy) in 2D; zero for a
+            # component the hypothesis fixes (the lateral strain of uniaxial
+            # strain, eps_zz of plane strain)
+            e[0] += g[0, 0]
+            if dim == 2:
+                e[1] += g[1, 1]
+                e[2] += g[0, 1] + g[1, 0]
+            acc = 0.0
+            for c in range(ns):
+                for d in range(ns):
+                    acc += e[c] * D[c, d] * e[d]
+            part_v[j] = virtual_volume[j] * acc
+    total = 0.0
+    for i in range(nr):
+        total += part_r[i]
+    for j in range(nv):
+        total += part_v[j]
+    return 0.5 * total
+
+
 @numba.njit(cache=True)
 def impose(im_part, im_col, im_slot, im_sign, f_end, velocity, stress):
     """The constraints of :func:`elastic_step` alone (after a relaxation)."""
@@ -470,6 +535,9 @@ class CompiledIntegrator:
             self._virtual_id = np.zeros(nv, dtype=np.int64)
             self._virtual_volume, self._virtual_work = np.zeros(nv), np.zeros(nv)
         self.compliance = np.linalg.inv(elastic)
+        self._spurious_bufs = None
+        self._real_volume = np.ascontiguousarray(scene.real.volume, dtype=float)
+        self._virtual_volume_all = np.ascontiguousarray(scene.virtual.volume, dtype=float)
         if model is not None:
             self._compiled_source = pointwise.has_kernel(model)
             if self._compiled_source:
@@ -490,6 +558,20 @@ class CompiledIntegrator:
             self._hourglass = hourglass.build(self.scene.rv, self.scene.vr,
                                               self.scene.real.volume)
         return self._hourglass
+
+    def spurious_energy(self, velocity, stress, displacement, strain) -> float:
+        """The spurious-mode energy of :func:`tsph_core.energy.spurious`, compiled
+        (:func:`spurious`): a history row at every step of the main job cost
+        3.2 s of its 16 s with the scipy.sparse form."""
+        if self._spurious_bufs is None:
+            nr, nv, nc = self.scene.real.n, self.scene.virtual.n, self.dim + self.elastic.shape[0]
+            self._spurious_bufs = (np.zeros((nr, nc)), np.zeros((nv, nc)), np.zeros((nr, nc)),
+                                   np.zeros(nr), np.zeros(nv))
+        rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, _ = self._ops
+        return float(spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w,
+                              self._real_volume, self._virtual_volume_all, self.density,
+                              self.compliance, self.elastic, velocity, stress, displacement,
+                              strain, *self._spurious_bufs))
 
     # -- set-up ----------------------------------------------------------------
     def _flatten_closures(self, empty=False):

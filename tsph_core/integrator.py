@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import source
+from . import energy, source
 from .boundary import BoundaryConditions
 from .operators import csr_max
 from .scene import Scene
@@ -140,6 +140,12 @@ class TaylorIntegrator:
             scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
             self.wave_speed) if self.numerics.hourglass else None
         self._kick = hourglass.kick
+
+    def spurious_energy(self, velocity, stress, displacement, strain) -> float:
+        """The spurious-mode energy, :func:`tsph_core.energy.spurious`."""
+        return energy.spurious(self.hourglass, self.scene.rv, self.scene.virtual.volume,
+                               self.density, self.elastic, np.linalg.inv(self.elastic),
+                               velocity, stress, displacement, strain)
 
     def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
              strain=None):

@@ -246,9 +246,8 @@ class Simulation:
         """Energy in the patterns the virtual particles cannot see (checkerboard,
         odd-even lines) [J/m in 2D]: :func:`tsph_core.energy.spurious`."""
         r = self.real
-        return energy.spurious(self.integrator.hourglass, self.scene.rv, self.scene.virtual.volume,
-                               self.density, self.elastic, self.compliance, r.velocity,
-                               r.stress, self.displacement, self.strain)
+        return self.integrator.spurious_energy(r.velocity, r.stress, self.displacement,
+                                               self.strain)
 
     def _check(self) -> None:
         r = self.real
