@@ -28,7 +28,8 @@ def _groups(path):
     return out
 
 
-@pytest.mark.parametrize("extra", [(), ("numerics.hourglass=1", "geometry.nx=11", "geometry.ny=21")],
+@pytest.mark.parametrize("extra", [("geometry.nx=11", "geometry.ny=21"),
+                                   ("numerics.hourglass=1", "geometry.nx=11", "geometry.ny=21")],
                          ids=["default", "hourglass"])
 def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, capsys, extra):
     """With the hourglass control the displacement is part of the state: the

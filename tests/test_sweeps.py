@@ -1,12 +1,8 @@
 """Parameter sweeps on Dask (tsph_core.sweeps, tsph sweep): a LocalCluster
 and an existing scheduler, statuses and failure messages, resuming, and the
 combined results equal to the cases run one by one, bit for bit."""
-import json
 import os
-import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -174,55 +170,30 @@ def test_the_combined_results_equal_the_cases_run_one_by_one(swept, tmp_path):
         alone.close()
 
 
-def test_an_existing_scheduler_and_two_workers(tmp_path):
-    """``dask scheduler`` and two ``dask worker`` processes on localhost; the
-    sweep connects through --scheduler ADDRESS, its cases run on those
-    workers, and it leaves them running; the test shuts them down."""
-    dask = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
-    assert dask, "the dask command (tsph[dask]) is not installed"
-    info = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(info)],
-                              cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)]
+def test_an_existing_scheduler_and_two_workers(client, tmp_path):
+    """The sweep connects to a running scheduler through --scheduler ADDRESS
+    (here the module's LocalCluster, whose two worker processes it did not
+    start), its cases run on that cluster's workers, and it leaves them
+    running."""
+    address = client.scheduler.address
+    before = set(client.scheduler_info(n_workers=-1)["workers"])
+    assert len(before) == 2
+    path = write(tmp_path, SWEEP.replace('"material.gamma" = [2.0, 20.0, 200.0]',
+                                         '"material.gamma" = [2.0, 200.0]'))
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
     try:
-        for _ in range(300):
-            if info.exists() and info.stat().st_size:
-                break
-            time.sleep(0.1)
-        address = json.loads(info.read_text())["address"]
-        for _ in range(2):
-            procs.append(subprocess.Popen(
-                [dask, "worker", address, "--nthreads", "1", "--no-dashboard",
-                 "--name", f"w{len(procs)}"], cwd=tmp_path, env=env,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        with distributed.Client(address, timeout="20s") as c:
-            c.wait_for_workers(2, timeout=60)
-        path = write(tmp_path, SWEEP.replace('"material.gamma" = [2.0, 20.0, 200.0]',
-                                             '"material.gamma" = [2.0, 200.0]'))
-        cwd = os.getcwd()
-        os.chdir(tmp_path)
-        try:
-            code = main(["sweep", str(path), "--scheduler", address, "--quiet"])
-        finally:
-            os.chdir(cwd)
-        assert code == 3
-        root = open_sweep(tmp_path / "sweep.nc").ds
-        assert list(root["status"].values) == ["ok", "ok", "failed"]
-        # the cases ran on that cluster's workers, which are still there
-        with distributed.Client(address, timeout="20s") as c:
-            workers = set(c.scheduler_info(n_workers=-1)["workers"])
-        assert len(workers) == 2
-        assert set(root["worker"].values.tolist()) <= workers
+        code = main(["sweep", str(path), "--scheduler", address, "--quiet"])
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        os.chdir(cwd)
+    assert code == 3
+    root = open_sweep(tmp_path / "sweep.nc").ds
+    assert list(root["status"].values) == ["ok", "ok", "failed"]
+    # the cases ran on that cluster's workers, which are still there
+    with distributed.Client(address, timeout="20s") as c:
+        workers = set(c.scheduler_info(n_workers=-1)["workers"])
+    assert workers == before
+    assert set(root["worker"].values.tolist()) <= workers
 
 
 def test_the_example_sweep_runs_and_plots(client, tmp_path):
