@@ -87,11 +87,16 @@ def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
     with netCDF4.Dataset(out, "a") as nc:
         assert nc.getncattr("model_version") == "2.0"
         nc.setncattr("model_version", "1.0")
-    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+    capsys.readouterr()
+    # not --quiet: the refusal comes before the run's header and progress bar
+    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--restart",
                  str(out), "--set", "time.end=0.002"]) == 2
-    err = capsys.readouterr().err
+    captured = capsys.readouterr()
+    err = captured.err
     assert "written by version 1.0 of model 'perzyna_cam_clay', and this is version 2.0" in err
     assert "Traceback" not in err
+    assert captured.out == "" and "step" not in err.replace("step_count", ""), captured
+    assert not (tmp_path / "other.nc").exists()
 
 
 def test_a_restart_without_a_complete_snapshot_exits_2(tmp_path, capsys):

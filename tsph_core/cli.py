@@ -138,6 +138,11 @@ def cmd_run(args) -> int:
         raise InputError(f"{args.case}: the output file {out} is the case file itself; "
                          "name another with -o or output.file")
     sim = _simulation(case, args.case)
+    if args.restart:  # refused before the header and the progress bar are printed
+        try:
+            sim.check_restart(args.restart)
+        except ValueError as exc:
+            raise InputError(f"{args.case}: {exc}") from None
     if not args.quiet:
         print(f"{args.case}: {sim.real.n} real + {sim.scene.virtual.n} virtual particles, "
               f"model {sim.model.name}, dt = {sim.dt:.4g} s, {sim.n_steps} steps -> {out}")

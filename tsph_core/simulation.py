@@ -284,15 +284,45 @@ class Simulation:
                 "history": count(out.history_interval) if out.history else 0,
                 "probes": count(out.probe_interval) if out.probes else 0}
 
+    def check_restart(self, path) -> None:
+        """Refuse, as a ``ValueError`` naming ``path``, a result this run cannot
+        restart from: unreadable, without a complete restart group, of
+        another case (any key but output.file differs) or written by another
+        version of the model.  Reads only the file's attributes."""
+        import netCDF4
+
+        try:
+            nc = netCDF4.Dataset(path)
+        except OSError as exc:
+            raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
+        with nc:
+            self._check_restart(nc, path)
+
+    def _check_restart(self, nc, path) -> None:
+        import json
+
+        if "restart" not in nc.groups or "step_count" not in nc["restart"].ncattrs():
+            raise ValueError(f"--restart {path}: holds no complete snapshot to restart from")
+        theirs, ours = json.loads(nc.getncattr("case")), json.loads(self.case.model_dump_json())
+        for c in (theirs, ours):
+            c.get("output", {}).pop("file", None)
+        if theirs != ours:
+            keys = _differing(theirs, ours)
+            raise ValueError(f"--restart {path}: it is the result of another case "
+                             f"({', '.join(keys[:5])} differ)")
+        # the same case under another version of the model is other physics
+        ours_v = str(getattr(self.model, "version", "unknown"))
+        theirs_v = nc.getncattr("model_version") if "model_version" in nc.ncattrs() else "?"
+        if theirs_v != ours_v:
+            raise ValueError(f"--restart {path}: it was written by version {theirs_v} of "
+                             f"model {self.model.name!r}, and this is version {ours_v}")
+
     def restart(self, path) -> float:
         """Restore the complete state of the last snapshot of the result ``path``
         (its ``restart`` group: fields, model state, displacement, strain,
         time, step count and the energy accounts), so that the run continues
-        exactly as the run that wrote it; returns the time.  A result of
-        another case (any key but output.file differs), or one without a
-        complete restart group, is a ``ValueError``."""
-        import json
-
+        exactly as the run that wrote it; returns the time.  A result it
+        cannot restart from is a ``ValueError`` (:meth:`check_restart`)."""
         import netCDF4
 
         from .recorder import Recorder
@@ -302,21 +332,7 @@ class Simulation:
         except OSError as exc:
             raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
         with nc:
-            if "restart" not in nc.groups or "step_count" not in nc["restart"].ncattrs():
-                raise ValueError(f"--restart {path}: holds no complete snapshot to restart from")
-            theirs, ours = json.loads(nc.getncattr("case")), json.loads(self.case.model_dump_json())
-            for c in (theirs, ours):
-                c.get("output", {}).pop("file", None)
-            if theirs != ours:
-                keys = _differing(theirs, ours)
-                raise ValueError(f"--restart {path}: it is the result of another case "
-                                 f"({', '.join(keys[:5])} differ)")
-            # the same case under another version of the model is other physics
-            ours_v = str(getattr(self.model, "version", "unknown"))
-            theirs_v = nc.getncattr("model_version") if "model_version" in nc.ncattrs() else "?"
-            if theirs_v != ours_v:
-                raise ValueError(f"--restart {path}: it was written by version {theirs_v} of "
-                                 f"model {self.model.name!r}, and this is version {ours_v}")
+            self._check_restart(nc, path)
             g = nc["restart"]
             arrays = {"velocity": self.real.velocity, "stress": self.real.stress,
                       "state": self.real.state, "displacement": self.displacement,
