@@ -11,10 +11,10 @@ timed in this one process after a warm-up (compilation excluded):
   bar (gamma = 400 1/s, rho c V = 2 sigma_y, no hardening) driven by a
   velocity step V at its left end, right end free, to t = 0.5 L / c.  The
   error is the largest |v - v_ref| / V over the particles within 0.1 m of
-  the driven end (and over the whole bar), against a run 16 times finer
-  than 401 particles (6,401, the compiled default at cfl 0.5).  The default
-  (compiled backend, split coupling) is compared side by side with the
-  reference backend's split and taylor couplings.
+  the driven end (and over the whole bar), against the method of
+  characteristics (tests/moc.py) on 12,800 cells, whose own error is
+  7e-7 V (second order, tests/test_stiff_bar.py).  Both couplings on both
+  backends, side by side.
 
 Prints one table per problem with the Pareto front marked, writes
 benchmarks/results/accuracy_cost.{json,txt} and a log-log PNG
@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(1, str(Path(__file__).parents[1] / "tests"))
+import moc  # noqa: E402
 import setups  # noqa: E402
 
 import tsph_core as tsph  # noqa: E402
@@ -89,6 +91,7 @@ def main():
     setups.bar_pulse(21, power=4)
     setups.plane_wave(21)
     stiff_bar(21)
+    stiff_bar(21, coupling="taylor")
     stiff_bar(21, backend="reference", coupling="taylor")
     stiff_bar(21, backend="reference")
     results, lines = {}, []
@@ -112,23 +115,25 @@ def main():
                 rows.append(dict(n=n, cfl=cfl, error=err, wall_s=wall))
         table(name, rows, " (L2 velocity error; the pulse's amplitude is 1)")
 
-    n_ref = 6401
-    (x_ref, v_ref), wall_ref = timed(stiff_bar, n_ref)
+    n_ref = 12800  # MOC cells
+    (x_ref, v_ref, _), wall_ref = timed(moc.velocity_step, SB["L"], n_ref, 0.5 * SB["L"] / SB["c"],
+                                        SB["E"], SB["rho"], SB["gamma"], SB["sy"], SB["V"])
     rows = []
-    variants = (("compiled split", "compiled", "split"), ("reference split", "reference", "split"),
+    variants = (("compiled split", "compiled", "split"), ("compiled taylor", "compiled", "taylor"),
+                ("reference split", "reference", "split"),
                 ("reference taylor", "reference", "taylor"))
     for n in sizes[1:] if sizes[0] < 101 else sizes:
         for cfl in (0.5, 0.9):
             for label, backend, coupling in variants:
                 (x, v), wall = timed(stiff_bar, n, cfl, backend, coupling)
-                stride = (n_ref - 1) // (n - 1)
+                stride = n_ref // (n - 1)
                 assert np.allclose(x, x_ref[::stride])
                 diff = np.abs(v - v_ref[::stride]) / SB["V"]
                 near = x <= 0.1
                 rows.append(dict(n=n, cfl=cfl, variant=label, error=float(diff[near].max()),
                                  error_bar=float(diff.max()), wall_s=wall))
     table("stiff_bar", rows, f" (max |v - v_ref| / V within 0.1 m of the driven end; "
-                             f"reference: {n_ref} particles, {wall_ref:.1f} s)")
+                             f"reference: characteristics, {n_ref} cells, {wall_ref:.1f} s)")
     lines.append("\nstiff_bar, the same error over the whole bar:")
     for r in rows:
         lines.append(f"{r['n']:>6}{r['cfl']:>6}{r['variant']:>20}{r['error_bar']:>11.3e}")
