@@ -364,7 +364,7 @@ def _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, f, a, b):
     _interpolate_into(vr_ptr, vr_idx, vr_w, a, b)
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virtual_volume,
              density, compliance, D, velocity, stress, displacement, strain, u, a, b,
              part_r, part_v):
@@ -372,20 +372,21 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
     formula and reference implementation), from the CSR operators:
     ``1/2 sum_r V_r [rho |H v|^2 + (H sigma) . C (H sigma)]``, ``H = I -
     N_vr N_rv``, plus ``1/2 sum_v V_v e . D e`` with the hourglass strain
-    ``e = sym(G_rv u) - N_rv eps``.  Each particle's share goes to
-    ``part_r`` / ``part_v`` in parallel and is summed serially, so the value
-    does not depend on the thread count; ``u``, ``a`` and ``b`` are scratch
+    ``e = sym(G_rv u) - N_rv eps``.  Serial (threads gave nothing at 3,321
+    particles, and cost 2 s more to compile): each particle's share goes
+    to ``part_r`` / ``part_v``, then the sums; ``u``, ``a`` and ``b`` are scratch
     of shapes (n_real, dim + ns), (n_virtual, dim + ns) and (n_real, dim + ns)."""
     nr, dim = velocity.shape
     ns = stress.shape[1]
     nv = rv_ptr.size - 1
-    for i in prange(nr):
+    for i in range(nr):
         for c in range(dim):
             u[i, c] = velocity[i, c]
         for c in range(ns):
             u[i, dim + c] = stress[i, c]
-    _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
-    for i in prange(nr):
+    _interpolate_serial(rv_ptr, rv_idx, rv_w, u, a)
+    _interpolate_serial(vr_ptr, vr_idx, vr_w, a, b)
+    for i in range(nr):
         kin = 0.0
         for c in range(dim):
             h = u[i, c] - b[i, c]
@@ -396,37 +397,49 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
             for e in range(ns):
                 pot += hc * compliance[c, e] * (u[i, dim + e] - b[i, dim + e])
         part_r[i] = real_volume[i] * (density * kin + pot)
-    for ch in prange((nv + CHUNK - 1) // CHUNK):
-        g = np.empty((dim, dim))
-        e = np.empty(ns)
-        for j in range(ch * CHUNK, min(nv, (ch + 1) * CHUNK)):
-            g[:, :] = 0.0
-            e[:] = 0.0
-            for k in range(rv_ptr[j], rv_ptr[j + 1]):
-                src = rv_idx[k]
-                for c in range(dim):
-                    for d in range(dim):
-                        g[c, d] += displacement[src, c] * rv_g[k, d]
-                for c in range(ns):
-                    e[c] -= rv_w[k] * strain[src, c]
-            # the compact strain: du/dx in 1D, (xx, yy, 2 xy) in 2D; zero for a
-            # component the hypothesis fixes (the lateral strain of uniaxial
-            # strain, eps_zz of plane strain)
-            e[0] += g[0, 0]
-            if dim == 2:
-                e[1] += g[1, 1]
-                e[2] += g[0, 1] + g[1, 0]
-            acc = 0.0
+    g = np.empty((dim, dim))
+    e = np.empty(ns)
+    for j in range(nv):
+        g[:, :] = 0.0
+        e[:] = 0.0
+        for k in range(rv_ptr[j], rv_ptr[j + 1]):
+            src = rv_idx[k]
+            for c in range(dim):
+                for d in range(dim):
+                    g[c, d] += displacement[src, c] * rv_g[k, d]
             for c in range(ns):
-                for d in range(ns):
-                    acc += e[c] * D[c, d] * e[d]
-            part_v[j] = virtual_volume[j] * acc
+                e[c] -= rv_w[k] * strain[src, c]
+        # the compact strain: du/dx in 1D, (xx, yy, 2 xy) in 2D; zero for a
+        # component the hypothesis fixes (the lateral strain of uniaxial
+        # strain, eps_zz of plane strain)
+        e[0] += g[0, 0]
+        if dim == 2:
+            e[1] += g[1, 1]
+            e[2] += g[0, 1] + g[1, 0]
+        acc = 0.0
+        for c in range(ns):
+            for d in range(ns):
+                acc += e[c] * D[c, d] * e[d]
+        part_v[j] = virtual_volume[j] * acc
     total = 0.0
     for i in range(nr):
         total += part_r[i]
     for j in range(nv):
         total += part_v[j]
     return 0.5 * total
+
+
+@numba.njit(cache=True)
+def _interpolate_serial(ptr, idx, weights, f, out):
+    """:func:`_interpolate_into` without threads."""
+    nc = f.shape[1]
+    for i in range(ptr.size - 1):
+        for c in range(nc):
+            out[i, c] = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            w = weights[k]
+            for c in range(nc):
+                out[i, c] += w * f[idx[k], c]
 
 
 @numba.njit(cache=True)
