@@ -372,9 +372,10 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
     formula and reference implementation), from the CSR operators:
     ``1/2 sum_r V_r [rho |H v|^2 + (H sigma) . C (H sigma)]``, ``H = I -
     N_vr N_rv``, plus ``1/2 sum_v V_v e . D e`` with the hourglass strain
-    ``e = sym(G_rv u) - N_rv eps``.  Serial (threads gave nothing at 3,321
-    particles, and cost 2 s more to compile): each particle's share goes
-    to ``part_r`` / ``part_v``, then the sums; ``u``, ``a`` and ``b`` are scratch
+    ``e = sym(G_rv u) - N_rv eps``.  Serial but for the round trip (threads
+    gave nothing at 3,321 particles, and cost 2 s more to compile): each
+    particle's share goes to ``part_r`` / ``part_v``, then the sums, so the
+    value does not depend on the thread count; ``u``, ``a`` and ``b`` are scratch
     of shapes (n_real, dim + ns), (n_virtual, dim + ns) and (n_real, dim + ns)."""
     nr, dim = velocity.shape
     ns = stress.shape[1]
@@ -384,8 +385,7 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
             u[i, c] = velocity[i, c]
         for c in range(ns):
             u[i, dim + c] = stress[i, c]
-    _interpolate_serial(rv_ptr, rv_idx, rv_w, u, a)
-    _interpolate_serial(vr_ptr, vr_idx, vr_w, a, b)
+    _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
     for i in range(nr):
         kin = 0.0
         for c in range(dim):
@@ -427,19 +427,6 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
     for j in range(nv):
         total += part_v[j]
     return 0.5 * total
-
-
-@numba.njit(cache=True)
-def _interpolate_serial(ptr, idx, weights, f, out):
-    """:func:`_interpolate_into` without threads."""
-    nc = f.shape[1]
-    for i in range(ptr.size - 1):
-        for c in range(nc):
-            out[i, c] = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            w = weights[k]
-            for c in range(nc):
-                out[i, c] += w * f[idx[k], c]
 
 
 @numba.njit(cache=True)

@@ -289,13 +289,7 @@ class Simulation:
         restart from: unreadable, without a complete restart group, of
         another case (any key but output.file differs) or written by another
         version of the model.  Reads only the file's attributes."""
-        import netCDF4
-
-        try:
-            nc = netCDF4.Dataset(path)
-        except OSError as exc:
-            raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
-        with nc:
+        with _open_restart(path) as nc:
             self._check_restart(nc, path)
 
     def _check_restart(self, nc, path) -> None:
@@ -323,15 +317,9 @@ class Simulation:
         time, step count and the energy accounts), so that the run continues
         exactly as the run that wrote it; returns the time.  A result it
         cannot restart from is a ``ValueError`` (:meth:`check_restart`)."""
-        import netCDF4
-
         from .recorder import Recorder
 
-        try:
-            nc = netCDF4.Dataset(path)
-        except OSError as exc:
-            raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
-        with nc:
+        with _open_restart(path) as nc:
             self._check_restart(nc, path)
             g = nc["restart"]
             arrays = {"velocity": self.real.velocity, "stress": self.real.stress,
@@ -433,6 +421,17 @@ class Simulation:
             except OutputError:
                 if status == "completed":
                     raise
+
+
+def _open_restart(path):
+    """The netCDF4 dataset of a ``--restart`` file; a ``ValueError`` naming it
+    if it cannot be read."""
+    import netCDF4
+
+    try:
+        return netCDF4.Dataset(path)
+    except OSError as exc:
+        raise ValueError(f"--restart {path}: cannot read it: {exc.strerror or exc}") from None
 
 
 def _differing(a, b, prefix="") -> list[str]:
