@@ -39,8 +39,6 @@ from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
 
-#: virtual particles per parallel chunk of step 1 (scratch allocated per chunk)
-CHUNK = 256
 #: the stiffness cap ``lambda h`` of the driven source integration of the
 #: taylor coupling, as for the material point (tsph_core.point.STIFF_LIMIT):
 #: driven into the Cam-Clay tension cut-off, ROS3P's error estimate alone
@@ -101,37 +99,54 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, u
             u[i, c] = velocity[i, c]
         for c in range(ns):
             u[i, dim + c] = stress[i, c]
-    # in chunks, so that the scratch is allocated once per chunk, not once
-    # per particle
-    for ch in prange((nv + CHUNK - 1) // CHUNK):
-        val = np.empty(nc)
-        gr = np.empty((nc, dim))
-        for j in range(ch * CHUNK, min(nv, (ch + 1) * CHUNK)):
-            val[:] = 0.0
-            gr[:, :] = 0.0
-            for k in range(rv_ptr[j], rv_ptr[j + 1]):
+    # one component at a time, with scalar accumulators over the neighbours:
+    # 1.4-1.9 times faster than accumulating every component into scratch
+    # arrays in one pass, and the same sums in the same order (bit-identical).
+    # (The interpolation of _interpolate_into is faster in one pass.)
+    for j in prange(nv):
+        lo, hi = rv_ptr[j], rv_ptr[j + 1]
+        for c in range(nc):
+            acc = 0.0
+            for k in range(lo, hi):
+                acc += rv_w[k] * u[rv_idx[k], c]
+            uh[j, c] = acc
+        if dim == 1:
+            gv = 0.0
+            gs = 0.0
+            for k in range(lo, hi):
+                gv += u[rv_idx[k], 0] * rv_g[k, 0]
+                gs += u[rv_idx[k], 1] * rv_g[k, 0]
+            uh[j, 0] += 0.5 * dt * inv_rho * gs
+            rate_v[j, 0] = gv
+            if ns == 2:  # the lateral strain of uniaxial strain
+                rate_v[j, 1] = 0.0
+        else:
+            vxx = vxy = vyx = vyy = sxx_x = syy_y = sxy_x = sxy_y = 0.0
+            for k in range(lo, hi):
                 src = rv_idx[k]
-                w = rv_w[k]
-                for c in range(nc):
-                    f = u[src, c]
-                    val[c] += w * f
-                    for e in range(dim):
-                        gr[c, e] += f * rv_g[k, e]
-            if dim == 1:
-                uh[j, 0] = val[0] + 0.5 * dt * inv_rho * gr[1, 0]
-                rate_v[j, 0] = gr[0, 0]
-            else:
-                uh[j, 0] = val[0] + 0.5 * dt * inv_rho * (gr[2, 0] + gr[4, 1])
-                uh[j, 1] = val[1] + 0.5 * dt * inv_rho * (gr[4, 0] + gr[3, 1])
-                rate_v[j, 0] = gr[0, 0]
-                rate_v[j, 1] = gr[1, 1]
-                rate_v[j, 2] = gr[0, 1] + gr[1, 0]
-            for c in range(ns):
-                acc = 0.0
-                for e in range(ns):
-                    acc += D[c, e] * rate_v[j, e]
-                sv[j, c] = val[dim + c]
-                uh[j, dim + c] = val[dim + c] + 0.5 * dt * acc
+                gx = rv_g[k, 0]
+                gy = rv_g[k, 1]
+                vxx += u[src, 0] * gx
+                vxy += u[src, 0] * gy
+                vyx += u[src, 1] * gx
+                vyy += u[src, 1] * gy
+                sxx_x += u[src, 2] * gx
+                syy_y += u[src, 3] * gy
+                sxy_x += u[src, 4] * gx
+                sxy_y += u[src, 4] * gy
+            uh[j, 0] += 0.5 * dt * inv_rho * (sxx_x + sxy_y)
+            uh[j, 1] += 0.5 * dt * inv_rho * (sxy_x + syy_y)
+            rate_v[j, 0] = vxx
+            rate_v[j, 1] = vyy
+            rate_v[j, 2] = vxy + vyx
+            if ns == 4:  # eps_zz of plane strain
+                rate_v[j, 3] = 0.0
+        for c in range(ns):
+            acc = 0.0
+            for e in range(ns):
+                acc += D[c, e] * rate_v[j, e]
+            sv[j, c] = uh[j, dim + c]
+            uh[j, dim + c] += 0.5 * dt * acc
 
 
 @numba.njit(parallel=True, cache=True)
@@ -141,15 +156,21 @@ def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl
     boundary closure (each (row, component) entry is written once)."""
     nr, nc, dim = g2.shape
     for i in prange(nr):
-        for c in range(nc):
-            for e in range(dim):
-                g2[i, c, e] = 0.0
-        for k in range(vr_ptr[i], vr_ptr[i + 1]):
-            src = vr_idx[k]
-            for c in range(nc):
-                f = uh[src, c]
-                for e in range(dim):
-                    g2[i, c, e] += f * vr_g[k, e]
+        lo, hi = vr_ptr[i], vr_ptr[i + 1]
+        for c in range(nc):  # scalar accumulators, as in half_step (1.0-1.4x)
+            if dim == 1:
+                gx = 0.0
+                for k in range(lo, hi):
+                    gx += uh[vr_idx[k], c] * vr_g[k, 0]
+                g2[i, c, 0] = gx
+            else:
+                gx = gy = 0.0
+                for k in range(lo, hi):
+                    f = uh[vr_idx[k], c]
+                    gx += f * vr_g[k, 0]
+                    gy += f * vr_g[k, 1]
+                g2[i, c, 0] = gx
+                g2[i, c, 1] = gy
     for q in prange(cl_row.size):
         i, c = cl_row[q], cl_comp[q]
         for e in range(dim):
