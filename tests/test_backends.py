@@ -24,6 +24,8 @@ from tsph_core import pointwise, registry, source
 from tsph_core.cli import main
 from tsph_core.model import elastic_matrix
 
+from setups import boundary_set, elastic_case
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -255,3 +257,24 @@ def test_a_kernel_returning_nan_stops_the_run_with_exit_3(tmp_path, capsys):
     sim.step(step - 1)
     p = -sim.real.stress[particle, :2].sum() / 3
     assert p > 0.5 * 2.0e5
+
+
+def test_the_step_flushes_subnormal_values_and_keeps_nan():
+    """Values ahead of a wave decay into the subnormal range, where the step
+    runs at half its speed (fused.FLUSH_BELOW); the step sets magnitudes
+    below 1e-250 to zero, and a NaN still stops the run."""
+    from tsph_core import fused
+
+    sim = tsph.Simulation(elastic_case(2, boundary_set("free", 2), n=13))
+    r = sim.real
+    rng = np.random.default_rng(3)
+    for f in (r.velocity, r.stress, sim.displacement, sim.strain):
+        f[:] = rng.standard_normal(f.shape) * 1e-300  # below the threshold, some subnormal
+    r.velocity[40, 0] = 1e-3  # one value of physical size
+    sim.step(1)
+    fields = (r.velocity, r.stress, sim.displacement, sim.strain)
+    assert all(((f == 0) | (np.abs(f) >= fused.FLUSH_BELOW)).all() for f in fields)
+    assert np.abs(r.velocity).max() > 1e-4  # the real signal is untouched
+    r.velocity[7, 1] = np.nan
+    with pytest.raises(tsph.NumericalFailure, match="velocity"):
+        sim.step(1)

@@ -225,11 +225,31 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
         u[im_part[q], im_col[q]] = im_sign[q] * f_end[im_slot[q]]
     for i in prange(nr):
         for c in range(dim):
-            displacement[i, c] += 0.5 * dt * (velocity[i, c] + u[i, c])
-            velocity[i, c] = u[i, c]
+            displacement[i, c] = _flushed(displacement[i, c]
+                                          + 0.5 * dt * (velocity[i, c] + u[i, c]))
+            velocity[i, c] = _flushed(u[i, c])
         for c in range(ns):
-            stress[i, c] = u[i, dim + c]
-            strain[i, c] += dt * strain_rate[i, c]
+            stress[i, c] = _flushed(u[i, dim + c])
+            strain[i, c] = _flushed(strain[i, c] + dt * strain_rate[i, c])
+
+
+#: magnitudes below this are set to zero at the end of each step
+#: (:func:`finish`).  A wave entering a body at rest leaves, ahead of its
+#: front, values that decay geometrically from particle to particle into
+#: the subnormal range below 2.2e-308, where each floating-point operation
+#: is many times slower: with 3 % of the values subnormal, the elastic step
+#: on 321 x 641 particles ran at half its speed (1.17e6 against 2.31e6
+#: particle-steps/s on one thread, measured in one process).  1e-250 is
+#: far below any field of physical meaning in any consistent units, and
+#: far enough above the subnormals that no product of a step reaches them.
+FLUSH_BELOW = 1e-250
+
+
+@numba.njit(inline="always")
+def _flushed(x):
+    """``x``, or 0 where ``|x| < FLUSH_BELOW`` (NaN is kept: the blow-up
+    check must see it)."""
+    return 0.0 if abs(x) < FLUSH_BELOW else x
 
 
 @numba.njit(cache=True)
