@@ -21,6 +21,7 @@ Writes benchmarks/results/kernels.{json,txt}.  About 1 min.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -30,20 +31,15 @@ import numpy as np
 import tsph_core as tsph
 from tsph_core import fused
 
+sys.path.insert(0, str(Path(__file__).parent))
+from throughput import elastic_rectangle  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
 
 def scene(n):
-    case = tsph.Case(
-        geometry={"kind": "rectangle", "width": 1.0, "height": 2.0, "nx": n, "ny": 2 * n - 1},
-        material={"model": "linear_elastic", "density": 2000.0, "E": 8e7, "nu": 0.3},
-        time={"end": 1.0, "cfl": 0.5},
-        boundary=[{"side": "bottom", "velocity": {"x": 0.0, "y": 0.0}},
-                  {"side": "top", "velocity": {"x": 0.0, "y": {"kind": "ramp", "value": -1.0,
-                                                               "t0": 0.05}}}],
-    )
-    sim = tsph.Simulation(case)
+    sim = tsph.Simulation(elastic_rectangle(n))
     rng = np.random.default_rng(1)
     for f in (sim.real.velocity, sim.real.stress, sim.displacement, sim.strain):
         f[:] = rng.random(f.shape)

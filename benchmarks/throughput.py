@@ -38,8 +38,10 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
 
-def elastic_case(n, steps, backend, threads):
-    case = tsph.Case(
+def elastic_rectangle(n, backend="compiled", threads=None) -> tsph.Case:
+    """The elastic rectangle: n x (2n - 1) real particles over 1 m x 2 m,
+    linear elastic, fixed base, ramped top velocity, free sides, cfl 0.5."""
+    return tsph.Case(
         geometry={"kind": "rectangle", "width": 1.0, "height": 2.0, "nx": n, "ny": 2 * n - 1},
         material={"model": "linear_elastic", "density": 2000.0, "E": 8e7, "nu": 0.3},
         time={"end": 1.0, "cfl": 0.5},
@@ -48,6 +50,10 @@ def elastic_case(n, steps, backend, threads):
                                                                "t0": 0.05}}}],
         numerics={"backend": backend, "threads": threads},
     )
+
+
+def elastic_case(n, steps, backend, threads):
+    case = elastic_rectangle(n, backend, threads)
     t = time.perf_counter()
     sim = tsph.Simulation(case)
     setup = time.perf_counter() - t

@@ -577,8 +577,6 @@ class CompiledIntegrator:
             self._virtual_volume, self._virtual_work = np.zeros(nv), np.zeros(nv)
         self.compliance = np.linalg.inv(elastic)
         self._spurious_bufs = None
-        self._real_volume = np.ascontiguousarray(scene.real.volume, dtype=float)
-        self._virtual_volume_all = np.ascontiguousarray(scene.virtual.volume, dtype=float)
         if model is not None:
             self._compiled_source = pointwise.has_kernel(model)
             if self._compiled_source:
@@ -610,7 +608,7 @@ class CompiledIntegrator:
                                    np.zeros(nr), np.zeros(nv))
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, _ = self._ops
         return float(spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w,
-                              self._real_volume, self._virtual_volume_all, self.density,
+                              self.scene.real.volume, self.scene.virtual.volume, self.density,
                               self.compliance, self.elastic, velocity, stress, displacement,
                               strain, *self._spurious_bufs))
 

@@ -117,6 +117,7 @@ class TaylorIntegrator:
         self.parameters = parameters
         self.numerics = numerics or StepOptions()
         self.dim = scene.dim
+        self.compliance = np.linalg.inv(elastic)
         #: viscoplastic work dissipated in the last step and the fraction of
         #: particles above yield in it (zero for a model without a source)
         self.dissipated = 0.0
@@ -144,7 +145,7 @@ class TaylorIntegrator:
     def spurious_energy(self, velocity, stress, displacement, strain) -> float:
         """The spurious-mode energy, :func:`tsph_core.energy.spurious`."""
         return energy.spurious(self.hourglass, self.scene.rv, self.scene.virtual.volume,
-                               self.density, self.elastic, np.linalg.inv(self.elastic),
+                               self.density, self.elastic, self.compliance,
                                velocity, stress, displacement, strain)
 
     def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
