@@ -156,6 +156,9 @@ def audit(coupling, overrides, pull):
     balance = sim.balance()
     assert abs(sum(parts.values()) / W - (balance - 1.0)) < 1e-9, (parts, balance)
     assert abs(acc["relax"]) < 1e-9 * W
+    # the filter channel that the balance counts (tsph_core.fused.finish) is
+    # the filter part measured here
+    assert abs(sim.filter_dissipation + acc["filter"]) < 1e-9 * W
     plain = build(coupling, overrides, pull)
     plain.step(plain.n_steps)
     assert abs(plain.balance() - balance) < 1e-12, "the audit changed the run"

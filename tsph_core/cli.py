@@ -184,10 +184,11 @@ def cmd_run(args) -> int:
     bar.close()
     wall = _time.perf_counter() - t0
     if not args.quiet:
-        initial = " - initial strain" if sim.initial_strain_energy else ""
+        work = sim.external_work + sim.constraint_work
+        share = (f" (filter {100 * sim.filter_dissipation / work:.2g} % of the work)"
+                 if work and sim.filter_dissipation else "")
         print(f"wrote {out}: {wall:.2f} s wall, {sim.n_steps * sim.real.n / wall:.3g} "
-              f"particle-steps/s; (kinetic + strain{initial} + dissipated) / external work = "
-              f"{sim.balance():.4f}")
+              f"particle-steps/s; energy balance {sim.balance():.4f}{share}")
     _warn_spurious(sim)
     return 0
 

@@ -55,7 +55,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                  cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
                  im_part, im_col, im_slot, im_sign, f_end,
                  D, inv_rho, dt, eps, velocity, stress, displacement, strain, strain_rate,
-                 u, uh, g2, a, b, d, sv, rate_v):
+                 u, uh, g2, a, b, d, sv, rate_v, volume, C, channels):
     """One elastic two-step update with closure, filter and imposition, in place.
 
     Step 1 (seed eqs. 10, 12) at each virtual particle from the real data::
@@ -73,6 +73,8 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     ``P = N_vr N_rv``, and the constraints ``u[im_part, im_col] =
     im_sign * f_end[im_slot]`` in order (later ones win).  Finally
     ``displacement += dt/2 (v_old + v)`` and ``strain += dt eps``.
+    ``channels`` gains the energy the filter removes and the work of the
+    velocity constraints (:func:`finish`).
     The phases are the functions below, which the taylor coupling
     (:meth:`CompiledIntegrator._taylor`) interleaves with the source.
     """
@@ -81,7 +83,8 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
               uh, g2)
     advance(D, inv_rho, dt, g2, u, strain_rate)
     finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
-           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d)
+           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
+           volume, 1.0 / inv_rho, C, channels)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -206,9 +209,23 @@ def advance(D, inv_rho, dt, g2, u, strain_rate):
 
 @numba.njit(parallel=True, cache=True)
 def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
-           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d):
+           f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
+           volume, rho, C, channels):
     """The filter and the constraints on ``u``, then ``u`` back into the
-    fields, with the displacement and strain integrals."""
+    fields, with the displacement and strain integrals.
+
+    Two energy channels of the step are accumulated (J/m in 2D), so that the
+    energy balance can count them (:meth:`tsph_core.Simulation.balance`):
+
+    * ``channels[0] +=`` the energy the filter removes,
+      ``sum_i V_i [rho/2 (|v|^2 - |v_f|^2) + 1/2 (s.C s - s_f.C s_f)]``, with
+      ``u_f = u - eps (P d - d)``; for symmetric C the stress part is
+      ``1/2 delta.C (s + s_f)`` with ``delta = s - s_f``;
+    * ``channels[1] +=`` the work of the velocity constraints, the kinetic
+      energy their overwriting adds, ``rho/2 V_p (vbar^2 - v^2)`` entry by
+      entry in order.  Overwriting a prescribed stress is not work and is
+      not counted.
+    """
     nr, dim = velocity.shape
     ns = stress.shape[1]
     nc = dim + ns
@@ -218,11 +235,31 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
             for c in range(nc):
                 d[i, c] = b[i, c] - u[i, c]
         _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, d, a, b)
+        removed = 0.0
         for i in prange(nr):
+            e = 0.0
+            for c in range(dim):
+                delta = eps * (b[i, c] - d[i, c])
+                e += rho * delta * (u[i, c] - 0.5 * delta)
+            for c in range(ns):
+                delta = eps * (b[i, dim + c] - d[i, dim + c])
+                acc = 0.0
+                for k in range(ns):
+                    dk = eps * (b[i, dim + k] - d[i, dim + k])
+                    acc += C[c, k] * (2.0 * u[i, dim + k] - dk)
+                e += 0.5 * delta * acc
+            removed += volume[i] * e
             for c in range(nc):
                 u[i, c] -= eps * (b[i, c] - d[i, c])
+        channels[0] += removed
+    work = 0.0
     for q in range(im_part.size):
-        u[im_part[q], im_col[q]] = im_sign[q] * f_end[im_slot[q]]
+        p, c = im_part[q], im_col[q]
+        value = im_sign[q] * f_end[im_slot[q]]
+        if c < dim:
+            work += 0.5 * rho * volume[p] * (value * value - u[p, c] * u[p, c])
+        u[p, c] = value
+    channels[1] += work
     for i in prange(nr):
         for c in range(dim):
             displacement[i, c] = _flushed(displacement[i, c]
@@ -556,6 +593,9 @@ class CompiledIntegrator:
         nr, nv, ns = scene.real.n, scene.virtual.n, elastic.shape[0]
         nc = dim + ns
         self.dissipated = self.active_fraction = self.work = self.power_end = 0.0
+        #: energy the filter removed and work of the velocity constraints in
+        #: the last step (:func:`finish`)
+        self.channels = np.zeros(2)
         self.strain_rate = np.zeros((nr, ns))
         self._bufs = (np.zeros((nr, nc)), np.zeros((nv, nc)), np.zeros((nr, nc, dim)),
                       np.zeros((nv, nc)), np.zeros((nr, nc)), np.zeros((nr, nc)),
@@ -675,6 +715,7 @@ class CompiledIntegrator:
         """Advance in place from t to t + dt; ``displacement`` and ``strain``
         (the total strain integral) are advanced too."""
         p0 = self.power(velocity, stress) if power_start is None else power_start
+        self.channels[:] = 0.0
         strain = np.zeros_like(stress) if strain is None else strain
         displacement = np.zeros_like(velocity) if displacement is None else displacement
         if self.control is not None:  # kick-step-kick (tsph_core.hourglass.kick)
@@ -703,7 +744,8 @@ class CompiledIntegrator:
         elastic_step(*self._ops, *self._closure, self._slots_half.values(t + 0.5 * dt),
                      *self._impose, self._slots_end.values(t + dt),
                      self.elastic, 1.0 / self.density, dt, self.numerics.filter_eps,
-                     velocity, stress, displacement, strain, self.strain_rate, *self._bufs)
+                     velocity, stress, displacement, strain, self.strain_rate, *self._bufs,
+                     self.scene.real.volume, self.compliance, self.channels)
 
     def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
         """The source inside the two steps (seed eqs. 12-13): the elastic
@@ -737,7 +779,8 @@ class CompiledIntegrator:
         self._raise_failed(self._status)
         finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity, stress,
-               displacement, strain, self.strain_rate, u, a, b, d)
+               displacement, strain, self.strain_rate, u, a, b, d, self.scene.real.volume,
+               self.density, self.compliance, self.channels)
         self.active_fraction = n / stress.shape[0]
         self.dissipated = float(self._work.sum())
 

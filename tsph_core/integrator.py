@@ -126,6 +126,9 @@ class TaylorIntegrator:
         #: power at its end (see :meth:`step`)
         self.work = 0.0
         self.power_end = 0.0
+        #: energy the filter removed and work of the velocity constraints in
+        #: the last step (tsph_core.fused.finish gives the formulas)
+        self.channels = np.zeros(2)
         #: total (engineering) strain rate of the last step at the real
         #: particles, from the step-2 velocity gradient [1/s]
         self.strain_rate = np.zeros((scene.real.n, elastic.shape[0]))
@@ -180,6 +183,7 @@ class TaylorIntegrator:
         p0 = power(velocity, stress) if power_start is None else power_start
         self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
         v_old = velocity.copy()
+        self.channels = np.zeros(2)
         if self.model is not None and self.numerics.source_coupling == "split":
             self._split_step(t, dt, velocity, stress, state)
         else:
@@ -261,12 +265,20 @@ class TaylorIntegrator:
             stress += dt * rate @ self.elastic.T
         else:
             self._correct_source(stress, state, rate, s_half, state_half, dt)
+        V, rho = sc.real.volume, self.density
         if self.numerics.filter_eps:
+            before = energy.kinetic(V, rho, velocity) + energy.strain(V, self.compliance, stress)
             u = np.concatenate([velocity, stress], axis=1)
             u -= fourth_order_filter(sc, u, self.numerics.filter_eps,
                                      self.numerics.filter_order)
             velocity[:] = u[:, :dim]
             stress[:] = u[:, dim:]
+            self.channels[0] = before - energy.kinetic(V, rho, velocity) \
+                - energy.strain(V, self.compliance, stress)
+        for vc in self.boundary.velocity:  # the velocity constraints' work, in order
+            v = velocity[vc.indices, vc.component]
+            self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (vc.value(t + dt) ** 2 - v ** 2))
+            velocity[vc.indices, vc.component] = vc.value(t + dt)
         self.boundary.impose(t + dt, velocity, stress)
 
     # -- the viscoplastic source (tsph_core/source.py) ------------------------

@@ -8,7 +8,9 @@ Three groups, each with an unlimited ``time`` dimension:
 * ``probes``  (time, probe): the same variables interpolated at points with
   the corrected kernel;
 * ``history`` (time): ``kinetic_energy``, ``strain_energy``,
-  ``external_work``, ``dt``, ``spurious_energy`` (:func:`tsph_core.energy.spurious`),
+  ``external_work``, ``filter_dissipation``, ``constraint_work`` (the
+  numerical channels of :meth:`tsph_core.Simulation.balance`), ``dt``,
+  ``spurious_energy`` (:func:`tsph_core.energy.spurious`),
   and for a model with a source
   ``vp_dissipation``, ``active_fraction`` and ``max_<state>``.
 
@@ -95,6 +97,12 @@ def history_variables(sim) -> list[Variable]:
                  lambda s: s.energy()["strain"]),
         Variable("external_work", e_units, f"work done by boundary tractions, {per}",
                  lambda s: s.external_work),
+        Variable("filter_dissipation", e_units,
+                 f"energy removed by the fourth-order filter, {per}",
+                 lambda s: s.filter_dissipation),
+        Variable("constraint_work", e_units,
+                 f"work of the velocity constraints on the boundary particles, {per}",
+                 lambda s: s.constraint_work),
         Variable("dt", "s", "time step", lambda s: s.dt),
         Variable("spurious_energy", e_units,
                  f"energy in the checkerboard and odd-even lattice patterns, {per}",
@@ -347,8 +355,8 @@ class Recorder:
     #: the arrays of the complete state, for a restart (Simulation.restart)
     RESTART_ARRAYS = ("velocity", "stress", "state", "displacement", "strain")
     #: its scalars
-    RESTART_SCALARS = ("time", "step_count", "external_work", "vp_dissipation", "power",
-                       "active_fraction")
+    RESTART_SCALARS = ("time", "step_count", "external_work", "vp_dissipation",
+                       "filter_dissipation", "constraint_work", "power", "active_fraction")
 
     def _write_restart(self, nc) -> None:
         """The complete state at this snapshot in the group ``restart``,
@@ -374,6 +382,8 @@ class Recorder:
         g.time = s.time
         g.external_work = s.external_work
         g.vp_dissipation = s.vp_dissipation
+        g.filter_dissipation = s.filter_dissipation
+        g.constraint_work = s.constraint_work
         g.power = s._power
         g.active_fraction = s.active_fraction
         g.step_count = s.step_count

@@ -189,6 +189,14 @@ class Simulation:
         self.time = 0.0
         self.step_count = 0
         self.external_work = 0.0
+        #: energy removed by the fourth-order filter so far, the scheme's
+        #: designed numerical dissipation (tsph_core.fused.finish)
+        self.filter_dissipation = 0.0
+        #: work of the velocity constraints so far: the kinetic energy that
+        #: imposing the prescribed velocities on the boundary particles adds
+        #: (negative where it removes some), which the boundary power
+        #: sigma.n.v does not contain (tsph_core.fused.finish)
+        self.constraint_work = 0.0
         self.boundary.impose(0.0, self.real.velocity, self.real.stress)
         self._power = self.boundary.external_power(self.real.velocity, self.real.stress)
         #: the strain energy of the initial stress, which no external work paid
@@ -196,8 +204,29 @@ class Simulation:
         self.initial_strain_energy = self.energy()["strain"]
 
     def balance(self) -> float:
-        """``(kinetic + strain - initial strain + dissipated + hourglass) /
-        external work``: 1 for an exact scheme (NaN before any work is done)."""
+        """The energy balance, 1 for an exact scheme (NaN before any work is done)::
+
+            (K + U - U0 + D_vp + E_hg + D_filter) / (W + W_c)
+
+        with K and U the kinetic and strain energy of the real particles, U0
+        that of the initial stress, D_vp the viscoplastic dissipation, E_hg
+        the hourglass control's energy, D_filter the energy the filter
+        removed, W the work of the boundary tractions and W_c that of the
+        velocity constraints.  Every channel the scheme knowingly opens is
+        counted, as a hydrocode counts hourglass and damping energy, so that
+        what is left measures the scheme's unaccounted error
+        (docs/numerics.md, "Where the energy goes"); :meth:`physical_balance`
+        leaves the two numerical channels out."""
+        e = self.energy()
+        stored = (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
+                  + self.hourglass_energy() + self.filter_dissipation)
+        work = e["external_work"] + self.constraint_work
+        return stored / work if work else float("nan")
+
+    def physical_balance(self) -> float:
+        """``(K + U - U0 + D_vp + E_hg) / W``: the balance without the filter's
+        dissipation and the constraints' work (:meth:`balance`); below 1 by
+        what the filter removed."""
         e = self.energy()
         stored = (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
                   + self.hourglass_energy())
@@ -225,6 +254,8 @@ class Simulation:
             # trapezoidal rule in time of the boundary power sampled at the
             # step ends (TaylorIntegrator.step)
             self.external_work += self.integrator.work
+            self.filter_dissipation += float(self.integrator.channels[0])
+            self.constraint_work += float(self.integrator.channels[1])
             self._power = self.integrator.power_end
 
     def energy(self) -> dict[str, float]:
@@ -332,6 +363,9 @@ class Simulation:
             self.step_count = int(g.step_count)
             self.external_work = float(g.external_work)
             self.vp_dissipation = float(g.vp_dissipation)
+            # absent from files written before these channels were counted
+            self.filter_dissipation = float(getattr(g, "filter_dissipation", 0.0))
+            self.constraint_work = float(getattr(g, "constraint_work", 0.0))
             self._power = float(g.power)
             self.active_fraction = float(g.active_fraction)
         return self.time
