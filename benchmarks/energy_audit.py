@@ -1,7 +1,8 @@
 """Where the energy balance of the soil sample goes: an audit of the step.
 
-The balance ``(K + U - U0 + D) / W`` of :meth:`tsph_core.Simulation.balance`
-is 1 for an exact scheme.  This script splits ``balance - 1`` into the
+The physical balance ``(K + U - U0 + D) / W`` of
+:meth:`tsph_core.Simulation.physical_balance` is 1 for an exact scheme
+without a filter.  This script splits ``balance - 1`` into the
 phases of the compiled step, for both ``[numerics] source_coupling``
 values, by measuring ``K + U`` (kinetic plus elastic strain energy of the
 real particles) before and after each phase of every step:
@@ -18,6 +19,13 @@ real particles) before and after each phase of every step:
   mid-step traction has not relaxed, and the body takes more work than W;
 * ``filter``: the fourth-order filter (``[numerics] filter_strength``);
 * ``impose``: the strong imposition of the boundary values at t^{n+1}.
+
+``W_c`` is the velocity constraints' share of ``impose``, and ``counted``
+the balance :meth:`tsph_core.Simulation.balance` reports, which counts the
+filter's dissipation and ``W_c`` (``(K + U - U0 + D + D_filter) / (W +
+W_c)``): what is left of ``balance - 1`` there is ``scheme + lag`` and the
+stress part of ``impose``.  The filter channel recorded by the run equals
+the ``filter`` part measured here (asserted).
 
 The split coupling's relaxations remove exactly the energy they record as
 dissipation, so they add nothing (checked).  The parts add up to
@@ -153,7 +161,7 @@ def audit(coupling, overrides, pull):
     W = e["external_work"]
     parts = {"scheme": acc["update"] - acc["wstar"], "lag": acc["wstar"] - W,
              "filter": acc["filter"], "impose": acc["impose"], "relax": acc["relax"]}
-    balance = sim.balance()
+    balance = sim.physical_balance()  # without the channels the audit splits out
     assert abs(sum(parts.values()) / W - (balance - 1.0)) < 1e-9, (parts, balance)
     assert abs(acc["relax"]) < 1e-9 * W
     # the filter channel that the balance counts (tsph_core.fused.finish) is
@@ -161,15 +169,17 @@ def audit(coupling, overrides, pull):
     assert abs(sim.filter_dissipation + acc["filter"]) < 1e-9 * W
     plain = build(coupling, overrides, pull)
     plain.step(plain.n_steps)
-    assert abs(plain.balance() - balance) < 1e-12, "the audit changed the run"
+    assert abs(plain.physical_balance() - balance) < 1e-12, "the audit changed the run"
     return {"W": W, "K": e["kinetic"], "D": sim.vp_dissipation, "balance": balance,
+            "counted": sim.balance(), "constraint_work": sim.constraint_work / W,
             **{k: v for k, v in parts.items() if k != "relax"}}
 
 
 def main():
     rows, lines = [], []
     head = (f"{'case':<26} {'coupling':>8} {'W [J/m]':>9} {'balance':>8} | {'scheme':>7} "
-            f"{'lag':>7} {'filter':>7} {'impose':>7}   (fractions of W)")
+            f"{'lag':>7} {'filter':>7} {'impose':>7} | {'W_c':>7} {'counted':>8}"
+            "   (fractions of W; balance: physical, counted: Simulation.balance)")
     print(head)
     lines.append(head)
     for name, overrides, pull in CASES:
@@ -178,7 +188,8 @@ def main():
             rows.append({"case": name, "coupling": coupling, **r})
             W = r["W"]
             line = (f"{name:<26} {coupling:>8} {W:>9.1f} {r['balance']:>8.4f} | "
-                    + " ".join(f"{r[k] / W:>+7.4f}" for k in ("scheme", "lag", "filter", "impose")))
+                    + " ".join(f"{r[k] / W:>+7.4f}" for k in ("scheme", "lag", "filter", "impose"))
+                    + f" | {r['constraint_work']:>+7.4f} {r['counted']:>8.4f}")
             print(line, flush=True)
             lines.append(line)
     for name, overrides, mirrored in PLAIN:
@@ -186,8 +197,10 @@ def main():
             sim = build(coupling, overrides, None, mirrored)
             sim.step(sim.n_steps)
             W = sim.energy()["external_work"]
-            rows.append({"case": name, "coupling": coupling, "W": W, "balance": sim.balance()})
-            line = f"{name:<26} {coupling:>8} {W:>9.1f} {sim.balance():>8.4f} |   (not audited)"
+            rows.append({"case": name, "coupling": coupling, "W": W,
+                         "balance": sim.physical_balance(), "counted": sim.balance()})
+            line = (f"{name:<26} {coupling:>8} {W:>9.1f} {sim.physical_balance():>8.4f} |"
+                    f"   (not audited){'':>24} | {'':>7} {sim.balance():>8.4f}")
             print(line, flush=True)
             lines.append(line)
     OUT.mkdir(parents=True, exist_ok=True)

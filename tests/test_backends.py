@@ -203,6 +203,7 @@ def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaul
     coarse = dict(nx=11, ny=21)
     tight_case = tsph.load_case(path)
     tight_case.numerics.backend = "reference"
+    tight_case.numerics.source_coupling = "split"  # as _run's
     tight_case.numerics.source_substep_limit = 0.05
     tight_case.time.end = 0.03
     tight_case.geometry.nx, tight_case.geometry.ny = 11, 21

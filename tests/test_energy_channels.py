@@ -52,7 +52,7 @@ def test_the_filter_channel_is_the_energy_the_filter_removes():
     fused.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, none, none, none, np.zeros(0),
                  np.zeros(1), 1e-4, eps, velocity, stress, np.zeros_like(velocity),
                  np.zeros_like(stress), np.zeros_like(stress), work, a, b, d,
-                 sc.real.volume, sim.density, sim.compliance, channels)
+                 sc.real.volume, sim.density, sim.compliance, channels, np.zeros(sc.real.n))
     assert np.allclose(np.column_stack([velocity, stress]), filtered, rtol=1e-12, atol=1e-9)
     assert channels[0] == pytest.approx(removed, rel=1e-10)
     assert channels[1] == 0.0
@@ -80,7 +80,7 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
     fused.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *ig._impose,
                  ig._slots_end.values(dt), dt, eps, r.velocity, r.stress, sim.displacement,
                  sim.strain, ig.strain_rate, u, a, b, d, sc.real.volume, sim.density,
-                 sim.compliance, channels)
+                 sim.compliance, channels, np.zeros(sc.real.n))
     V, rho = sc.real.volume, sim.density
     expected = 0.5 * rho * np.sum(V[:, None] * (r.velocity ** 2 - v_scheme ** 2))
     assert np.max(r.velocity[:, 1]) == pytest.approx(10.0)

@@ -231,7 +231,8 @@ def test_source_that_cannot_be_integrated_exits_3_naming_the_particle(tmp_path, 
     monkeypatch.setattr(source, "MAX_IMPLICIT_SUBSTEPS", 0)
     text = (ROOT / "examples" / "soil_half.toml").read_text()
     text = text.replace("nx = 21", "nx = 11").replace("ny = 41", "ny = 21")
-    text += '\n[numerics]\nbackend = "reference"  # the NumPy source integration\n'
+    text += ("\n[numerics]\nbackend = \"reference\"  # the NumPy source integration\n"
+             "source_coupling = \"split\"  # of the relaxation\n")
 
     step, _, particle, path, _ = _failed_run(
         tmp_path, capsys, text,

@@ -51,7 +51,8 @@ probes = [{ name = "middle", at = [0.5] }]
 """
 
 #: three fluidities on a grid, and one explicit case at Courant number 2
-#: (forced), which blows up: it must fail alone
+#: (forced), which blows up (at 5.6 ms with the taylor coupling, hence its
+#: longer end): it must fail alone
 SWEEP = """
 base = "bar.toml"
 force = true
@@ -62,6 +63,7 @@ collect = ["history", "probes", "fields"]
 
 [[case]]
 "time.cfl" = 2.0
+"time.end" = 0.01
 """
 
 

@@ -55,7 +55,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                  cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
                  im_part, im_col, im_slot, im_sign, f_end,
                  D, inv_rho, dt, eps, velocity, stress, displacement, strain, strain_rate,
-                 u, uh, g2, a, b, d, sv, rate_v, volume, C, channels):
+                 u, uh, g2, a, b, d, sv, rate_v, volume, C, channels, per):
     """One elastic two-step update with closure, filter and imposition, in place.
 
     Step 1 (seed eqs. 10, 12) at each virtual particle from the real data::
@@ -84,7 +84,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     advance(D, inv_rho, dt, g2, u, strain_rate)
     finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
-           volume, 1.0 / inv_rho, C, channels)
+           volume, 1.0 / inv_rho, C, channels, per)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -210,7 +210,7 @@ def advance(D, inv_rho, dt, g2, u, strain_rate):
 @numba.njit(parallel=True, cache=True)
 def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
-           volume, rho, C, channels):
+           volume, rho, C, channels, per):
     """The filter and the constraints on ``u``, then ``u`` back into the
     fields, with the displacement and strain integrals.
 
@@ -225,6 +225,9 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
       energy their overwriting adds, ``rho/2 V_p (vbar^2 - v^2)`` entry by
       entry in order.  Overwriting a prescribed stress is not work and is
       not counted.
+
+    The filter's sum is taken serially over ``per`` (one entry per real
+    particle), so that it is the same for every thread count.
     """
     nr, dim = velocity.shape
     ns = stress.shape[1]
@@ -235,7 +238,6 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
             for c in range(nc):
                 d[i, c] = b[i, c] - u[i, c]
         _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, d, a, b)
-        removed = 0.0
         for i in prange(nr):
             e = 0.0
             for c in range(dim):
@@ -248,9 +250,12 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
                     dk = eps * (b[i, dim + k] - d[i, dim + k])
                     acc += C[c, k] * (2.0 * u[i, dim + k] - dk)
                 e += 0.5 * delta * acc
-            removed += volume[i] * e
+            per[i] = volume[i] * e
             for c in range(nc):
                 u[i, c] -= eps * (b[i, c] - d[i, c])
+        removed = 0.0
+        for i in range(nr):
+            removed += per[i]
         channels[0] += removed
     work = 0.0
     for q in range(im_part.size):
@@ -596,6 +601,7 @@ class CompiledIntegrator:
         #: energy the filter removed and work of the velocity constraints in
         #: the last step (:func:`finish`)
         self.channels = np.zeros(2)
+        self._per = np.zeros(nr)
         self.strain_rate = np.zeros((nr, ns))
         self._bufs = (np.zeros((nr, nc)), np.zeros((nv, nc)), np.zeros((nr, nc, dim)),
                       np.zeros((nv, nc)), np.zeros((nr, nc)), np.zeros((nr, nc)),
@@ -745,7 +751,7 @@ class CompiledIntegrator:
                      *self._impose, self._slots_end.values(t + dt),
                      self.elastic, 1.0 / self.density, dt, self.numerics.filter_eps,
                      velocity, stress, displacement, strain, self.strain_rate, *self._bufs,
-                     self.scene.real.volume, self.compliance, self.channels)
+                     self.scene.real.volume, self.compliance, self.channels, self._per)
 
     def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
         """The source inside the two steps (seed eqs. 12-13): the elastic
@@ -780,7 +786,7 @@ class CompiledIntegrator:
         finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity, stress,
                displacement, strain, self.strain_rate, u, a, b, d, self.scene.real.volume,
-               self.density, self.compliance, self.channels)
+               self.density, self.compliance, self.channels, self._per)
         self.active_fraction = n / stress.shape[0]
         self.dissipated = float(self._work.sum())
 
