@@ -132,7 +132,9 @@ def audit(coupling, overrides, pull):
             fused.advance(ig.elastic, 1.0 / ig.density, dt, g2, u, ig.strain_rate)
             audited_finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *ig._impose,
                            ig._slots_end.values(t + dt), dt, ig.numerics.filter_eps, velocity,
-                           stress, displacement, strain, ig.strain_rate, u, a, b, d)
+                           stress, displacement, strain, ig.strain_rate, u, a, b, d,
+                           sim.scene.real.volume, ig.density, ig.compliance, ig.channels,
+                           ig._per)
 
         relax = ig._relax
 
