@@ -39,6 +39,17 @@ from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
 
+# Start Numba's threading layer now.  A cached serial function that calls a
+# parallel one (spurious -> _roundtrip -> _interpolate_into) crashed the
+# process with SIGSEGV when, loaded from the cache, it was the first
+# compiled call of the process (the history row at t = 0 of every run):
+# loading does not start the threading layer, which compiling, or calling
+# a parallel function directly, does.  Seen on a warm cache left by earlier
+# runs: `tsph run` on any case exited with SIGSEGV before its first step
+# until this line was added, and ran with it, on the same cache (a fresh
+# cache, as in CI, does not show it).
+numba.get_num_threads()
+
 #: the stiffness cap ``lambda h`` of the driven source integration of the
 #: taylor coupling, as for the material point (tsph_core.point.STIFF_LIMIT):
 #: driven into the Cam-Clay tension cut-off, ROS3P's error estimate alone
