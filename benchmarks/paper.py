@@ -29,6 +29,10 @@ def case_for(name, n, gamma):
         data["geometry"].update(nx=n, ny=2 * n - 1)
     data["material"]["gamma"] = gamma
     data["output"]["field_interval"] = 0.05
+    # the tables of docs/paper.md were made with the split coupling, the
+    # default until 2026-12-15; the default is now taylor ("auto"), whose
+    # figures at 21 x 41 and 41 x 81 docs/paper.md gives beside them
+    data["numerics"]["source_coupling"] = "split"
     return tsph.Case.model_validate(data)
 
 

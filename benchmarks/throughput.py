@@ -15,6 +15,7 @@ Writes benchmarks/results/throughput.{json,txt}.  The machine is noisy:
 compare ratios within one run, not across runs.
 
     python benchmarks/throughput.py [--sizes 21 41 81 161 321 707] [--steps 200] [--no-soil]
+    python benchmarks/throughput.py --soil-only   # the main job, both couplings, both backends
 """
 from __future__ import annotations
 
@@ -77,17 +78,41 @@ def in_process(n, steps, backend, threads):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def soil(backend, threads):
+def soil(backend, threads, coupling="auto"):
+    """The main job's solver loop: (particle-steps/s, wall [s], physical
+    balance, counted balance)."""
     case = tsph.load_case(ROOT / "examples" / "soil_full.toml")
     case.numerics.backend = backend
     case.numerics.threads = threads
+    case.numerics.source_coupling = coupling
+    tsph.Simulation(case).step(2)  # compiled (or loaded from the cache) before timing
     sim = tsph.Simulation(case)
     t = time.perf_counter()
     sim.advance()
     wall = time.perf_counter() - t
-    e = sim.energy()
-    balance = (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"]
-    return sim.real.n * sim.n_steps / wall, wall, balance
+    return sim.real.n * sim.n_steps / wall, wall, sim.physical_balance(), sim.balance()
+
+
+def soil_only(threads):
+    """``--soil-only``: the main job on both backends with both couplings,
+    side by side in one process (each path compiled before it is timed), to
+    benchmarks/results/throughput_soil.{json,txt}."""
+    rows, lines = [], []
+    head = (f"{'backend':>10} {'coupling':>8} {'threads':>7} {'p-steps/s':>10} {'loop [s]':>9} "
+            f"{'physical':>9} {'counted':>8}")
+    print(head, flush=True)
+    lines.append(head)
+    for backend in ("compiled", "reference"):
+        for coupling in ("taylor", "split"):
+            rate, wall, physical, counted = soil(backend, threads, coupling)
+            rows.append(dict(backend=backend, coupling=coupling, threads=threads, rate=rate,
+                             wall=wall, physical_balance=physical, balance=counted))
+            lines.append(f"{backend:>10} {coupling:>8} {threads:>7} {rate:>10.3g} {wall:>9.2f} "
+                         f"{physical:>9.4f} {counted:>8.4f}")
+            print(lines[-1], flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "throughput_soil.json").write_text(json.dumps(rows, indent=1))
+    (OUT / "throughput_soil.txt").write_text("\n".join(lines) + "\n")
 
 
 @numba.njit(parallel=True, cache=True)
@@ -168,11 +193,15 @@ def main():
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--reference-up-to", type=int, default=161)
     ap.add_argument("--no-soil", action="store_true")
+    ap.add_argument("--soil-only", action="store_true",
+                    help="only the main job, both backends and both couplings")
     ap.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         n, steps, backend, threads = args.worker
         return worker(int(n), int(steps), backend, int(threads))
+    if args.soil_only:
+        return soil_only(min(2, numba.config.NUMBA_NUM_THREADS))
     cores = numba.config.NUMBA_NUM_THREADS
     rows, lines = [], []
     head = (f"{'case':<28}{'real':>9}{'backend':>11}{'threads':>8}{'p-steps/s':>12}"
@@ -196,7 +225,7 @@ def main():
             print(lines[-1], flush=True)
     if not args.no_soil:
         for backend in ("compiled", "reference"):
-            rate, wall, balance = soil(backend, min(2, cores))
+            rate, wall, _, balance = soil(backend, min(2, cores))
             rows.append(dict(case="soil_full to 0.1 s", real=3321, backend=backend,
                              threads=min(2, cores), steps=1678, rate=rate, wall=wall,
                              balance=balance))

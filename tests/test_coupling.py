@@ -163,14 +163,28 @@ def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05):
 
 def test_pulled_sample_balances_energy():
     """[stress] acceptance 3, the ramp: pulled to +1 m/s in 0.05 s, to 0.1 s,
-    the default (split) coupling balances to 5 % and the taylor coupling to
-    1 % (measured at 11 x 21: 1.037 and 1.0022; with the earlier cut-off,
+    the split coupling balances to 5 % and the taylor coupling (the
+    default) to 1 % (measured at 11 x 21: 1.037 and 1.0022; with the earlier cut-off,
     1.80 to 0.1 s and a pc driven to zero).  The cut-off's flow is
     deviatoric, so pc stays at pc0 where the sample is pulled."""
     for coupling, bound in (("split", 0.05), ("taylor", 0.01)):
         sim = _pulled(coupling)
         assert abs(sim.balance() - 1) < bound, (coupling, sim.balance())
         assert sim.real.state[:, 0].min() == pytest.approx(CC["pc0"])
+
+
+def test_pulled_step_balances_at_the_default_settings():
+    """[stress] acceptance 3, the step: the top pulled up at 10 m/s from
+    t = 0, to 0.02 s, on soil_half as shipped (21 x 41, the default
+    coupling: taylor for Cam-Clay).  Both the balance and the physical
+    ratio without the numerical channels are within 5 % (measured 1.0097
+    and 1.0454); the split coupling takes 2.49 times the work
+    (docs/numerics.md, "Where the energy goes")."""
+    sim = _pulled("auto", n=(21, 41), end=0.02, velocity=10.0, t0=1e-9)
+    assert sim.source_coupling == "taylor"
+    assert abs(sim.balance() - 1) < 0.05, sim.balance()
+    assert abs(sim.physical_balance() - 1) < 0.05, sim.physical_balance()
+    assert sim.constraint_work > 0  # the top row reset to 10 m/s each step
 
 
 def test_taylor_coupling_runs_the_seed_case():

@@ -141,14 +141,16 @@ class Numerics(_Strict):
         description="largest lambda*h of one explicit source substep, lambda the local "
         "relaxation rate; particles with lambda*dt above it are sub-cycled [-]",
     )
-    source_coupling: Literal["split", "taylor"] = Field(
-        default="split",
-        description="how the viscoplastic source enters the step: 'split' (Strang "
-        "splitting: pointwise relaxation of the real particles for dt/2 before and after "
-        "the elastic two-step update) or 'taylor' (inside the Taylor steps, seed eqs. 12-13: "
-        "on the compiled backend, each virtual and real particle integrated by ROS3P at its "
-        "step's strain rate, for models with a kernel; more accurate where the source is "
-        "stiff, as in a pulled Cam-Clay sample; docs/stability.md)",
+    source_coupling: Literal["auto", "split", "taylor"] = Field(
+        default="auto",
+        description="how the viscoplastic source enters the step: 'taylor' (inside the "
+        "Taylor steps, seed eqs. 12-13: on the compiled backend, each virtual and real "
+        "particle integrated by ROS3P at its step's strain rate; needs a model with a "
+        "pointwise kernel), 'split' (Strang splitting: pointwise relaxation of the real "
+        "particles for dt/2 before and after the elastic two-step update; any model), or "
+        "'auto' (default): taylor for a model with a kernel, as the shipped ones, and split "
+        "otherwise. taylor is the more accurate where the source is stiff (a pulled "
+        "Cam-Clay sample, the stiff boundary layer of a bar; docs/numerics.md)",
     )
     hourglass: Real = Field(
         default=0.0, ge=0.0, le=1.0,

@@ -20,7 +20,8 @@ for why the filter is there and what it costs.
 
 Two couplings of the viscoplastic source ``S`` (``[numerics] source_coupling``):
 
-* ``"split"`` (default): Strang splitting.  The two steps above run with
+* ``"split"``: Strang splitting (the default, ``"auto"``, for a model
+  without a pointwise kernel).  The two steps above run with
   ``S = 0`` (the linear elastic update), between two pointwise relaxations
   of the real particles over dt/2 at frozen total strain,
   ``sigma' = -D eps_dot_vp(sigma, q)``, ``q' = q_dot(sigma, q)``
@@ -29,8 +30,9 @@ Two couplings of the viscoplastic source ``S`` (``[numerics] source_coupling``):
   stable linear update plus relaxations that remove strain energy at the
   dissipation rate, and the energy they remove is exactly the recorded
   viscoplastic dissipation.
-* ``"taylor"``: ``S`` inside the Taylor steps as written above (seed eqs.
-  12-13), sub-cycled where it is stiff.  For a mild source this is exactly
+* ``"taylor"`` (the default, ``"auto"``, for a model with a kernel): ``S``
+  inside the Taylor steps as written above (seed eqs. 12-13), sub-cycled
+  where it is stiff.  For a mild source this is exactly
   the seed's scheme.
 """
 from __future__ import annotations
@@ -83,7 +85,8 @@ class StepOptions:
     filter_eps: float = 0.05
     boundary_closure: bool = True
     source_substep_limit: float = 1.0
-    #: "split" (Strang splitting, default) or "taylor" (the seed's in-step source)
+    #: "split" (Strang splitting) or "taylor" (the seed's in-step source); the
+    #: case file's "auto" is resolved by Simulation before it gets here
     source_coupling: str = "split"
     #: order of the filter's dissipation: 4 (default) or 6, 8, ... (studies only)
     filter_order: int = 4

@@ -9,7 +9,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from . import energy, scene as scene_mod, source
+from . import energy, pointwise, scene as scene_mod, source
 from .fused import CompiledIntegrator, first_bad
 from .boundary import compile_boundary
 from .case import Case
@@ -153,13 +153,18 @@ class Simulation:
         if num.threads is not None:
             numba.set_num_threads(min(num.threads, numba.config.NUMBA_NUM_THREADS))
         integrator = CompiledIntegrator if num.backend == "compiled" else TaylorIntegrator
+        #: the source coupling in use, ``[numerics] source_coupling`` with
+        #: "auto" resolved: taylor for a model with a pointwise kernel
+        self.source_coupling = num.source_coupling
+        if self.source_coupling == "auto":
+            self.source_coupling = "taylor" if pointwise.has_kernel(self.model) else "split"
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
             StepOptions(filter_eps=min(num.filter_strength * self.courant, 1.0),
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
-                     source_coupling=num.source_coupling,
+                     source_coupling=self.source_coupling,
                      hourglass=num.hourglass),
         )
         n = self.scene.real.n
