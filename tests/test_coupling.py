@@ -232,3 +232,28 @@ def test_pulled_sample_matches_the_fe_oracle():
         sim = _pulled(coupling)
         assert abs(sim.energy()["external_work"] / w_fe - 1) < bound, coupling
         assert abs(sim.vp_dissipation / d_fe - 1) < 2 * bound, coupling
+
+
+def test_auto_coupling_is_taylor_with_a_kernel_and_split_without(tmp_path):
+    """source_coupling = "auto" (the default): taylor for a model with a
+    pointwise kernel (Cam-Clay), split for one with only the NumPy source
+    (the example plugin's Maxwell model), and the result file says which."""
+    import netCDF4
+
+    cam = tsph.load_case(ROOT / "examples" / "soil_half.toml")
+    cam.geometry.nx, cam.geometry.ny, cam.time.end = 5, 9, 0.002
+    data = cam.model_dump(by_alias=True)
+    data["material"] = dict(model="maxwell_viscoelastic", density=2000.0, E=8e7, nu=0.3,
+                            tau=0.02)
+    data["output"]["fields"] = ["velocity", "stress"]
+    data["output"]["probes"] = []
+    maxwell = tsph.Case.model_validate(data)
+    for case, expected in ((cam, "taylor"), (maxwell, "split")):
+        assert case.numerics.source_coupling == "auto"
+        sim = tsph.Simulation(case)
+        assert sim.source_coupling == expected
+        assert sim.integrator.numerics.source_coupling == expected
+        path = tmp_path / f"{expected}.nc"
+        sim.run(path).close()
+        with netCDF4.Dataset(path) as nc:
+            assert nc.getncattr("source_coupling") == expected

@@ -592,6 +592,7 @@ class CompiledIntegrator:
         if self._taylor_coupling and not pointwise.has_kernel(model):
             raise ValueError(f"source_coupling = 'taylor' on the compiled backend needs a model "
                              f"with a kernel, which {model.name!r} does not provide; set "
+                             "source_coupling = \"auto\" (split for such a model) or "
                              "backend = \"reference\"")
         self.scene, self.elastic, self.density, self.boundary = scene, elastic, density, boundary
         self.model, self.parameters = model, parameters

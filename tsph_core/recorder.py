@@ -273,6 +273,8 @@ class Recorder:
             "model": sim.model.name,
             "model_version": str(version),
             "tsph_version": __version__,
+            # the coupling in use ([numerics] source_coupling with "auto" resolved)
+            "source_coupling": sim.source_coupling,
             "start_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "end_time": "",
             "Conventions": "CF-1.10",
