@@ -237,7 +237,8 @@ def test_pulled_sample_matches_the_fe_oracle():
 def test_auto_coupling_is_taylor_with_a_kernel_and_split_without(tmp_path):
     """source_coupling = "auto" (the default): taylor for a model with a
     pointwise kernel (Cam-Clay), split for one with only the NumPy source
-    (the example plugin's Maxwell model), and the result file says which."""
+    (the example plugin's Maxwell model), "none" without a source; the
+    result file says which."""
     import netCDF4
 
     cam = tsph.load_case(ROOT / "examples" / "soil_half.toml")
@@ -257,3 +258,5 @@ def test_auto_coupling_is_taylor_with_a_kernel_and_split_without(tmp_path):
         sim.run(path).close()
         with netCDF4.Dataset(path) as nc:
             assert nc.getncattr("source_coupling") == expected
+    data["material"] = dict(model="linear_elastic", density=2000.0, E=8e7, nu=0.3)
+    assert tsph.Simulation(tsph.Case.model_validate(data)).source_coupling == "none"

@@ -154,9 +154,12 @@ class Simulation:
             numba.set_num_threads(min(num.threads, numba.config.NUMBA_NUM_THREADS))
         integrator = CompiledIntegrator if num.backend == "compiled" else TaylorIntegrator
         #: the source coupling in use, ``[numerics] source_coupling`` with
-        #: "auto" resolved: taylor for a model with a pointwise kernel
+        #: "auto" resolved: taylor for a model with a pointwise kernel, split
+        #: for one without, "none" for a model without a source
         self.source_coupling = num.source_coupling
-        if self.source_coupling == "auto":
+        if not self.model.has_source:
+            self.source_coupling = "none"
+        elif self.source_coupling == "auto":
             self.source_coupling = "taylor" if pointwise.has_kernel(self.model) else "split"
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
