@@ -59,14 +59,16 @@ class Operator:
         return self.grad.shape[1]
 
     def interpolate(self, f: np.ndarray) -> np.ndarray:
-        """Interpolated values at the targets; ``f`` has shape (n_source, ncomp)."""
-        return csr_interpolate(self.indptr, self.indices, self.interp, f)
+        """Interpolated values at the targets; ``f`` has shape (n_source, ncomp)
+        (made contiguous, so that the kernel is compiled for one layout only)."""
+        return csr_interpolate(self.indptr, self.indices, self.interp, np.ascontiguousarray(f))
 
     def interpolate_positive(self, f: np.ndarray) -> np.ndarray:
         """Shepard interpolation: a convex combination of the neighbours'
         values, so it keeps non-negative data non-negative and bounded by its
         neighbours (used for the increments of state variables)."""
-        return csr_interpolate(self.indptr, self.indices, self.positive, f)
+        return csr_interpolate(self.indptr, self.indices, self.positive,
+                               np.ascontiguousarray(f))
 
     def gradient(self, f: np.ndarray) -> np.ndarray:
         """Gradients at the targets, shape (n_target, ncomp, dim)."""

@@ -156,18 +156,17 @@ class Simulation:
         #: the source coupling in use, ``[numerics] source_coupling`` with
         #: "auto" resolved: taylor for a model with a pointwise kernel, split
         #: for one without, "none" for a model without a source
-        self.source_coupling = num.source_coupling
-        if not self.model.has_source:
-            self.source_coupling = "none"
-        elif self.source_coupling == "auto":
-            self.source_coupling = "taylor" if pointwise.has_kernel(self.model) else "split"
+        coupling = num.source_coupling
+        if coupling == "auto":
+            coupling = "taylor" if pointwise.has_kernel(self.model) else "split"
+        self.source_coupling = coupling if self.model.has_source else "none"
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
             StepOptions(filter_eps=min(num.filter_strength * self.courant, 1.0),
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
-                     source_coupling=self.source_coupling,
+                     source_coupling=coupling,
                      hourglass=num.hourglass),
         )
         n = self.scene.real.n
