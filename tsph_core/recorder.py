@@ -356,9 +356,6 @@ class Recorder:
 
     #: the arrays of the complete state, for a restart (Simulation.restart)
     RESTART_ARRAYS = ("velocity", "stress", "state", "displacement", "strain")
-    #: its scalars
-    RESTART_SCALARS = ("time", "step_count", "external_work", "vp_dissipation",
-                       "filter_dissipation", "constraint_work", "power", "active_fraction")
 
     def _write_restart(self, nc) -> None:
         """The complete state at this snapshot in the group ``restart``,
