@@ -33,8 +33,8 @@ from numba import prange, types
 from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
-from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, OK, TOO_MANY_STEPS, _scratch,
-                        _to_tensor, relax_one)
+from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, MAX_STEPS, OK, TOO_MANY_STEPS,
+                        _scratch, _to_tensor, relax_one)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -320,22 +320,26 @@ def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     k = ns + nq
     for a in range(k):
         y0[a] = y[a]
-    code, _ = relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
-                        DRIVEN_STIFF_LIMIT, DRIVEN_MAX_STEPS)
-    if code != TOO_MANY_STEPS:
-        return code
-    for a in range(k):
-        y[a] = y0[a]
     h = tau / DRIVEN_SPLIT
-    for _ in range(DRIVEN_SPLIT):
-        code, _ = relax_one(kernel, prm, stiff, zero, y, ns, nq, 0.5 * h, rtol, floor, w)
-        if code != OK:
+    # one call site of relax_one, each site being a copy of its code to
+    # compile: pass -1 is the driven attempt, passes 0 ... 2 DRIVEN_SPLIT - 1
+    # the half-step relaxations, with the drive after each even one
+    for s in range(-1, 2 * DRIVEN_SPLIT):
+        first = s < 0
+        code, _ = relax_one(kernel, prm, stiff, drive if first else zero, y, ns, nq,
+                            tau if first else 0.5 * h, rtol, floor, w,
+                            DRIVEN_STIFF_LIMIT if first else 0.0,
+                            np.int64(DRIVEN_MAX_STEPS if first else MAX_STEPS))
+        if first:
+            if code != TOO_MANY_STEPS:
+                return code
+            for a in range(k):
+                y[a] = y0[a]
+        elif code != OK:
             return code
-        for a in range(ns):
-            y[a] += h * drive[a]
-        code, _ = relax_one(kernel, prm, stiff, zero, y, ns, nq, 0.5 * h, rtol, floor, w)
-        if code != OK:
-            return code
+        elif s % 2 == 0:
+            for a in range(ns):
+                y[a] += h * drive[a]
     return OK
 
 

@@ -253,8 +253,8 @@ def _solve(a, piv, b):
 
 
 @numba.njit(cache=True)
-def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit=0.0,
-              max_steps=MAX_STEPS):
+def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit,
+              max_steps):
     """ROS3P over tau for one particle, in place on y; returns (status, steps).
 
     ``drive`` is the elastic stress rate (:func:`_rhs`): all zero for the
@@ -265,7 +265,11 @@ def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_l
     ``lambda h <= stiff_limit``, ``lambda`` the row-sum norm of the Jacobian
     scaled like the error norm, but never below
     :data:`STIFF_LIMIT_STEPS_MIN` of ``tau`` (the material point; 0, no cap,
-    in the particle scheme).  More than ``max_steps`` steps is a failure."""
+    in the particle scheme).  More than ``max_steps`` steps is a failure.
+    Callers pass every argument, ``max_steps`` as ``np.int64(...)``: an
+    omitted default, or a constant, which numba types as a literal, would
+    compile another copy of this function for each caller (1.5-3 s each on
+    an empty cache)."""
     sig4, qv, ep4, qd, jac4, f0, fs, u1, u2, u3, ys, est, scale, jac, m, piv = w
     k = ns + nq
     driven = False
@@ -367,7 +371,7 @@ def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
     every model; a call of ``relax_one`` itself with a model's kernel would
     be compiled anew in each process."""
     return relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor,
-                     _scratch(ns, nq))
+                     _scratch(ns, nq), 0.0, np.int64(MAX_STEPS))
 
 
 @typed_on_first_call(_RELAX_SIG, parallel=True)
@@ -409,7 +413,7 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
             for a in range(nq):
                 y[ns + a] = state[i, a]
             code, steps = relax_one(kernel, prm, stiffs[stiff_id[i]], frozen, y, ns, nq, tau,
-                                    rtol, floor, w)
+                                    rtol, floor, w, 0.0, np.int64(MAX_STEPS))
             status[i] = code
             work[i] = 0.0
             if steps == 0 or code != OK:
