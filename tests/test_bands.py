@@ -35,7 +35,22 @@ def test_half_sample_pattern():
         assert b.start_x == pytest.approx(0.5, abs=2 * h)
         assert b.end_x == pytest.approx(0.0, abs=2 * h)
         assert b.end_y == pytest.approx(0.5, abs=3 * h)
+        # the fitted line meets the axis where the ridges do
+        assert b.axis_y == pytest.approx(0.5, abs=0.25 * h)
     assert sorted(round(b.start_y) for b in bands) == [0, 1]
+
+
+def test_axis_crossing_of_a_band_that_stops_short_of_the_axis():
+    """A 40 deg band from (0.5, 0) that ends at x = 0.2: its fitted line
+    meets x = 0 at 0.5 tan 40 deg, which no ridge point reaches (measured
+    0.86 spacings high: the extrapolation over 0.2 m carries the fit's 0.7
+    deg)."""
+    h, sigma = 0.0125, 0.02
+    x, y = lattice(0.5, 1.0, h)
+    rise = np.tan(np.radians(40.0))
+    f = band_field(x, y, [((0.5, 0.0), (0.2, 0.3 * rise))], sigma)
+    (b,) = find_bands(x, y, f)
+    assert b.axis_y == pytest.approx(0.5 * rise, abs=h)
 
 
 # row maxima lose accuracy for shallow bands: 34.8-37.1 deg is measured for a

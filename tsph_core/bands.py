@@ -20,7 +20,8 @@ Method (docs/paper.md, "Measuring the bands"):
    on two lines, are left out of the fit and of the width.  Each line's
    points are re-selected about its own fit (a few sweeps), so that
    mirror-image bands measure alike.  The start point is the band's end
-   nearest the top or bottom face.  The width is the full width at half
+   nearest the top or bottom face; ``axis_y`` is the height at which the
+   fitted line meets x = 0 (the symmetry axis of a half sample).  The width is the full width at half
    maximum of the field across the band: the horizontal half-maximum width
    on each row, by linear interpolation, times ``sin(inclination)``; the
    median over the band's rows.  The peak is the band's largest value.
@@ -44,6 +45,7 @@ class Band:
     width_spacings: float
     peak: float
     rows: int
+    axis_y: float = float("nan")
 
 
 def _lattice(x, y, values):
@@ -186,15 +188,16 @@ def find_bands(x, y, values, threshold=0.5, min_rows=6):
         clean = (widths <= 1.5 * np.median(widths)) & own
         if clean.sum() < 3:
             clean[:] = True
-        slope, _ = np.polyfit(p[clean, 1], p[clean, 0], 1)
+        slope, icpt = np.polyfit(p[clean, 1], p[clean, 0], 1)
         incl = float(np.degrees(np.arctan2(1.0, abs(slope))))
         ends = p[[0, -1]]
         start, end = (ends[0], ends[1]) if abs(ends[0, 1] - mid) >= abs(ends[1, 1] - mid) \
             else (ends[1], ends[0])
         width = float(np.median(widths[clean])) * np.sin(np.radians(incl))
         peak = float(np.max(vals[inl]))
+        axis_y = float(-icpt / slope) if slope != 0.0 else float("nan")
         bands.append(Band(float(start[0]), float(start[1]), float(end[0]), float(end[1]), incl,
-                          width, width / h, peak, len(p)))
+                          width, width / h, peak, len(p), axis_y))
     return sorted(bands, key=lambda b: (b.start_y, b.start_x))
 
 
