@@ -1,12 +1,14 @@
 """Energy balance of the Cam-Clay soil sample against the source coupling and the filter.
 
 For each variant prints (kinetic + strain + dissipation) / external work at
-0.1 s, the share of the external work removed by the filter, the rest
+0.1 s, the balance with the numerical channels counted
+(``Simulation.balance``), the share of the external work removed by the
+filter, the rest
 ("other": the scheme's own dissipation and the boundary imposition), and
 the energy fraction of the part of the solution the virtual particles do
 not see, |(I - P) u|^2 / |u|^2 (the checkerboard family), and the
 spurious-mode energy (tsph_core.energy.spurious) over the strain energy.  Writes
-benchmarks/results/energy_balance.json.
+benchmarks/results/energy_balance.{json,txt}.
 
     python benchmarks/energy_balance.py [--quick]
 
@@ -22,24 +24,21 @@ from pathlib import Path
 import numpy as np
 
 import tsph_core as tsph
-from tsph_core import integrator
 
 ROOT = Path(__file__).parents[1]
 #: (label, example, numerics overrides, time overrides, geometry overrides)
 VARIANTS = [
-    ("default: split, filter 0.1 (eps 0.05)", "half", {}, {}, {}),
-    ("split, filter 0.05 (eps 0.025)", "half", {"filter_strength": 0.05}, {}, {}),
-    ("split, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
-    ("split, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
-    ("split, no filter", "half", {"filter_strength": 0.0}, {}, {}),
-    ("taylor, filter 0.1", "half", {"source_coupling": "taylor", "backend": "reference"}, {}, {}),
-    ("taylor, filter 0.6 (previous default)", "half",
-     {"source_coupling": "taylor", "backend": "reference", "filter_strength": 0.6}, {}, {}),
+    ("default: taylor, filter 0.1 (eps 0.05)", "half", {}, {}, {}),
+    ("taylor, filter 0.05 (eps 0.025)", "half", {"filter_strength": 0.05}, {}, {}),
+    ("taylor, filter 0.2 (eps 0.1)", "half", {"filter_strength": 0.2}, {}, {}),
+    ("taylor, filter 0.6 (eps 0.3)", "half", {"filter_strength": 0.6}, {}, {}),
+    ("taylor, no filter", "half", {"filter_strength": 0.0}, {}, {}),
+    ("split, filter 0.1", "half", {"source_coupling": "split"}, {}, {}),
+    ("split, filter 0.6", "half", {"source_coupling": "split", "filter_strength": 0.6}, {}, {}),
     ("default, cfl 0.2", "half", {}, {"cfl": 0.2}, {}),
     ("default, cfl 0.9", "half", {}, {"cfl": 0.9}, {}),
     ("default, full sample 41 x 81", "full", {}, {}, {}),
-    ("taylor, filter 0.6, full sample", "full",
-     {"source_coupling": "taylor", "backend": "reference", "filter_strength": 0.6}, {}, {}),
+    ("split, full sample 41 x 81", "full", {"source_coupling": "split"}, {}, {}),
     ("default, half sample 41 x 81", "half", {}, {}, {"nx": 41, "ny": 81}),
 ]
 
@@ -56,28 +55,20 @@ def run(example, numerics, time_, geometry):
         return 0.5 * rho * np.sum(vol * np.sum(u[:, :2] ** 2, 1)) + 0.5 * np.sum(
             vol * np.einsum("ik,kl,il->i", u[:, 2:], compliance, u[:, 2:]))
 
-    removed = [0.0]
-    plain = integrator.fourth_order_filter
-
-    def counted(scene, u, strength, order=4):
-        c = plain(scene, u, strength, order)
-        removed[0] += energy(u) - energy(u - c)
-        return c
-
-    integrator.fourth_order_filter = counted
     t0 = time.perf_counter()
-    try:
-        sim.advance()
-    finally:
-        integrator.fourth_order_filter = plain
+    sim.advance()
     wall = time.perf_counter() - t0
     e = sim.energy()
     w = e["external_work"]
     u = np.concatenate([sim.real.velocity, sim.real.stress], 1)
     d = u - sc.vr.interpolate(sc.rv.interpolate(u))
     balance = (e["kinetic"] + e["strain"] + sim.vp_dissipation) / w
-    return {"balance": balance, "filter_loss": removed[0] / w,
-            "other_loss": 1 - balance - removed[0] / w,
+    # the filter's share as both backends record it (history/filter_dissipation;
+    # benchmarks/energy_audit.py checks it against an independent measurement)
+    filtered = sim.filter_dissipation / w
+    return {"source_coupling": sim.source_coupling, "balance": balance,
+            "counted_balance": sim.balance(), "filter_loss": filtered,
+            "other_loss": 1 - balance - filtered,
             "dissipation_share": sim.vp_dissipation / w, "external_work": w,
             "max_ebar_vp": float(sim.real.state[:, -1].max()),
             "unseen_energy_fraction": energy(d) / energy(u),
@@ -89,19 +80,24 @@ def main():
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     rows = []
-    print(f"{'variant':<40} {'balance':>8} {'filter':>7} {'other':>7} {'D/W':>6} "
-          f"{'|(I-P)u|^2':>11} {'spur./U':>8} {'wall [s]':>8}")
+    lines = [f"{'variant':<40} {'balance':>8} {'counted':>8} {'filter':>7} {'other':>7} "
+             f"{'D/W':>6} {'|(I-P)u|^2':>11} {'spur./U':>8} {'wall [s]':>8}"]
+    print(lines[0])
     for name, example, numerics, time_, geometry in VARIANTS:
         if a.quick and (example != "half" or geometry):
             continue
         r = run(example, numerics, time_, geometry)
         rows.append({"variant": name, "example": example, "numerics": numerics, "time": time_,
                      "geometry": geometry, **r})
-        print(f"{name:<40} {r['balance']:>8.3f} {r['filter_loss']:>7.3f} {r['other_loss']:>7.3f} "
-              f"{r['dissipation_share']:>6.3f} {r['unseen_energy_fraction']:>11.2e} "
-              f"{r['spurious_to_strain']:>8.2g} {r['wall_s']:>8.1f}", flush=True)
-    out = ROOT / "benchmarks" / "results" / "energy_balance.json"
-    out.write_text(json.dumps(rows, indent=1))
+        lines.append(f"{name:<40} {r['balance']:>8.3f} {r['counted_balance']:>8.3f} "
+                     f"{r['filter_loss']:>7.3f} {r['other_loss']:>7.3f} "
+                     f"{r['dissipation_share']:>6.3f} {r['unseen_energy_fraction']:>11.2e} "
+                     f"{r['spurious_to_strain']:>8.2g} {r['wall_s']:>8.1f}")
+        print(lines[-1], flush=True)
+    out = ROOT / "benchmarks" / "results"
+    (out / "energy_balance.json").write_text(json.dumps(rows, indent=1))
+    if not a.quick:
+        (out / "energy_balance.txt").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -29,11 +29,7 @@ def case_for(name, n, gamma):
         data["geometry"].update(nx=n, ny=2 * n - 1)
     data["material"]["gamma"] = gamma
     data["output"]["field_interval"] = 0.05
-    # the tables of docs/paper.md were made with the split coupling, the
-    # default until 2026-12-15; the default is now taylor ("auto"), whose
-    # figures at 21 x 41 and 41 x 81 docs/paper.md gives beside them
-    data["numerics"]["source_coupling"] = "split"
-    return tsph.Case.model_validate(data)
+    return tsph.Case.model_validate(data)  # default numerics: the taylor coupling
 
 
 def wall_time(tree):
@@ -66,15 +62,22 @@ def main():
         wall = wall_time(tree)  # from the file's start and end stamps (1 s resolution)
         bands = bands_of_result(path)
         h = tree["history"].ds
-        balance = float((h.kinetic_energy + h.strain_energy - h.strain_energy[0]
-                         + h.vp_dissipation)[-1]
-                        / h.external_work[-1])
+        stored = (h.kinetic_energy + h.strain_energy - h.strain_energy[0] + h.vp_dissipation)[-1]
+        balance = float(stored / h.external_work[-1])
+        # the balance tsph run prints (Simulation.balance): the filter's
+        # dissipation and the constraints' work counted
+        hourglass = h.hourglass_energy[-1] if "hourglass_energy" in h else 0.0
+        counted = float((stored + hourglass + h.filter_dissipation[-1])
+                        / (h.external_work[-1] + h.constraint_work[-1]))
+        coupling = tree.attrs["source_coupling"]
         spacing = (0.5 if name == "half" else 1.0) / (n - 1)
         print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, spacing {spacing:.4g} m, "
-              f"wall {wall:.0f} s, energy balance {balance:.3f}")
+              f"{coupling} coupling, wall {wall:.0f} s, energy balance {balance:.3f} "
+              f"(counted {counted:.3f})")
         print(table(bands))
         rows.append({"case": name, "nx": n, "gamma": gamma, "spacing": spacing, "wall_s": wall,
-                     "energy_balance": balance, "bands": [asdict(b) for b in bands],
+                     "source_coupling": coupling, "energy_balance": balance,
+                     "counted_balance": counted, "bands": [asdict(b) for b in bands],
                      "particles": int(tree["fields"].sizes["particle"])})
     if not a.figures:
         (ROOT / "benchmarks" / "results" / "paper.json").write_text(json.dumps(rows, indent=1))

@@ -9,7 +9,8 @@ Runs, to 0.1 s:
   same confining pressure on its free side (the wet-side variant of the
   examples' header).
 
-For each: the energy balance (K + U - U0 + D) / W, the bands of
+For each: the energy balance of ``tsph run`` (``Simulation.balance``: (K + U -
+U0 + D + filter) / (W + constraint work)), the bands of
 ``tsph bands``, the largest ebar_vp, the range of pc and of sigma_zz; and the
 figures docs/figures/plane_strain_*.png.
 
