@@ -19,15 +19,18 @@ Elastic part (issue 9 acceptance 1 and 3):
 Viscoplastic part (``--gamma 2``, acceptance 6; ``--gamma 20``, the seed's
 case): the bands, sigma_yy probes, external work, dissipation, energy
 balance and the share of points in the tension cut-off of soil_half at
-t = 0.1 s, tsph 21 x 41 against FE 20 x 40 elements (41 x 81 nodes).
+t = 0.1 s, tsph nx x (2 nx - 1) against FE (nx - 1) x (2 nx - 2) Q9
+elements, whose nodes are twice as dense as the particles (21 x 41 by
+default; ``--lattices 21 41`` adds 41 x 81).
 
     python benchmarks/fe_reference.py [--lattices 21 41 81] [--fe-elements 80]
-    python benchmarks/fe_reference.py --gamma 2
+    python benchmarks/fe_reference.py --gamma 2 [--lattices 21 41]
 
 Writes benchmarks/results/fe_reference.json (elastic) or
-fe_reference_gamma2.json.  Times: FE 40 x 80 elements
-elastic about 15 s; tsph 41 x 81 to 0.2 s about 40 s; the gamma = 2 FE run
-about 80 s (this 2-core machine).
+fe_reference_gamma2.json (a list, one entry per lattice).  Times: FE 40 x 80
+elements elastic about 15 s; tsph 41 x 81 to 0.2 s about 40 s; the gamma = 2
+FE run about 80 s at 20 x 40 elements and about 10 minutes at 40 x 80 (this
+2-core machine).
 """
 from __future__ import annotations
 
@@ -176,6 +179,7 @@ def viscoplastic(gamma, nx, fe_elements):
     e_t = sim.real.state[:, names.index("ebar_vp")]
     e_f = fe.state_at(pts, 0)[:, names.index("ebar_vp")]
     out = {"gamma": gamma, "lattice": f"{nx} x {2 * nx - 1}", "fe_elements": fe_elements,
+           "source_coupling": sim.source_coupling,
            "tsph_wall_s": wall, "fe_wall_s": fe_wall}
 
     def cutoff(stress, state):
@@ -187,6 +191,7 @@ def viscoplastic(gamma, nx, fe_elements):
     out["tsph"] = {"external_work_J_per_m": e["external_work"],
                    "dissipation_J_per_m": sim.vp_dissipation,
                    "balance": (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"],
+                   "counted_balance": sim.balance(),
                    "cutoff_fraction": cutoff(sim.real.stress, sim.real.state)}
     en = fe.energy
     out["fe"] = {"external_work_J_per_m": float(en.external_work[-1]),
@@ -198,10 +203,12 @@ def viscoplastic(gamma, nx, fe_elements):
         bands = find_bands(x, y, e)
         out[who].update({"bands": [b.__dict__ for b in bands], "axis_y": [], "band_mean_ebar": []})
         for b in bands:
-            # the band's line through its start and end points, extended to the axis
+            # where the band's least-squares line meets the axis x = 0 (the
+            # line through its two end points moves by 0.04 m when an end
+            # moves by one particle)
+            out[who]["axis_y"].append(b.axis_y)
             d = np.array([b.end_x - b.start_x, b.end_y - b.start_y])
             d /= np.hypot(*d)
-            out[who]["axis_y"].append(b.start_y + (0.0 - b.start_x) * d[1] / d[0])
             # mean over the particles within half a width of the line, away
             # from the singular corners
             dist = np.abs((x - b.start_x) * d[1] - (y - b.start_y) * d[0])
@@ -219,18 +226,21 @@ def viscoplastic(gamma, nx, fe_elements):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--lattices", type=int, nargs="+", default=[21, 41])
+    ap.add_argument("--lattices", type=int, nargs="+", default=None,
+                    help="lattices nx (default: 21 41 elastic, 21 viscoplastic)")
     ap.add_argument("--fe-elements", type=int, default=40)
     ap.add_argument("--gamma", type=float, default=None)
     a = ap.parse_args()
     results = ROOT / "benchmarks" / "results"
     if a.gamma is None:
-        res = elastic(a.lattices, a.fe_elements)
+        res = elastic(a.lattices or [21, 41], a.fe_elements)
         print_elastic(res)
         (results / "fe_reference.json").write_text(json.dumps({"elastic": res}, indent=1))
     else:
-        res = viscoplastic(a.gamma, 21, 20)
-        print(json.dumps(res, indent=1))
+        res = []
+        for nx in a.lattices or [21]:
+            res.append(viscoplastic(a.gamma, nx, nx - 1))
+            print(json.dumps(res[-1], indent=1), flush=True)
         (results / f"fe_reference_gamma{a.gamma:g}.json").write_text(
             json.dumps({"viscoplastic": res}, indent=1))
 

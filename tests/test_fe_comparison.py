@@ -101,12 +101,15 @@ def test_the_hourglass_control_removes_the_zig_zag(pair):
 
 @pytest.mark.stress
 def test_gamma_2_bands_match_fe():
-    """Issue 9 acceptance 6, the part that holds (about 2 min): soil_half at
-    gamma = 2 1/s, 21 x 41, t = 0.1 s, against FE 20 x 40 Q9 elements.
-    Measured: inclinations 45.8 / 45.9 against 46.5 / 46.4 deg, band means
-    0.236 / 0.239 against 0.238 / 0.244.  Not asserted, because they do not
-    hold yet (docs/paper.md): the axis crossing of the upper band (0.037 m
-    off) and sigma_yy at two of three probes (3.1 and 3.7 % off)."""
+    """Issue 9 acceptance 6 at 21 x 41, what holds there (about 2 min):
+    soil_half at gamma = 2 1/s, t = 0.1 s, the default (taylor) coupling,
+    against FE 20 x 40 Q9 elements.  Measured: inclinations 46.6 / 45.9
+    against 46.5 / 46.4 deg, band means 0.238 / 0.242 against 0.238 /
+    0.244, the fitted lines at the axis 0.546 / 0.466 against 0.560 / 0.441
+    m, sigma_yy -4.1, -1.3 and -3.2 % of FE.  The targets of 0.02 m and 3 %
+    are not met here (the upper band's axis crossing, two sigma_yy probes);
+    at 41 x 81 against FE 40 x 80 all four hold (benchmarks/fe_reference.py
+    --gamma 2 --lattices 21 41, docs/paper.md)."""
     from fe_reference import viscoplastic
 
     r = viscoplastic(2.0, 21, 20)
@@ -116,5 +119,6 @@ def test_gamma_2_bands_match_fe():
         assert abs(tsph_bands[k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.0
         assert r["tsph"]["band_mean_ebar"][k] == pytest.approx(r["fe"]["band_mean_ebar"][k],
                                                                rel=0.15)
+        assert abs(r["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.03
     # and the sample is loaded alike: sigma_yy at the probes within 5 %
     np.testing.assert_allclose(r["syy_tsph"], r["syy_fe"], rtol=0.05)
