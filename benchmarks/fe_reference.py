@@ -190,7 +190,8 @@ def viscoplastic(gamma, nx, fe_elements):
     e = sim.energy()
     out["tsph"] = {"external_work_J_per_m": e["external_work"],
                    "dissipation_J_per_m": sim.vp_dissipation,
-                   "balance": (e["kinetic"] + e["strain"] + sim.vp_dissipation) / e["external_work"],
+                   "balance": (e["kinetic"] + e["strain"] + sim.vp_dissipation)
+                   / e["external_work"],
                    "counted_balance": sim.balance(),
                    "cutoff_fraction": cutoff(sim.real.stress, sim.real.state)}
     en = fe.energy

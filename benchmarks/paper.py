@@ -71,7 +71,8 @@ def main():
                         / (h.external_work[-1] + h.constraint_work[-1]))
         coupling = tree.attrs["source_coupling"]
         spacing = (0.5 if name == "half" else 1.0) / (n - 1)
-        print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, spacing {spacing:.4g} m, "
+        print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, "
+              f"spacing {spacing:.4g} m, "
               f"{coupling} coupling, wall {wall:.0f} s, energy balance {balance:.3f} "
               f"(counted {counted:.3f})")
         print(table(bands))

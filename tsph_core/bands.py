@@ -21,10 +21,10 @@ Method (docs/paper.md, "Measuring the bands"):
    points are re-selected about its own fit (a few sweeps), so that
    mirror-image bands measure alike.  The start point is the band's end
    nearest the top or bottom face; ``axis_y`` is the height at which the
-   fitted line meets x = 0 (the symmetry axis of a half sample).  The width is the full width at half
-   maximum of the field across the band: the horizontal half-maximum width
-   on each row, by linear interpolation, times ``sin(inclination)``; the
-   median over the band's rows.  The peak is the band's largest value.
+   fitted line meets x = 0 (the symmetry axis of a half sample).  The
+   width is the full width at half maximum of the field across the band:
+   the horizontal half-maximum width on each row, by linear interpolation,
+   times ``sin(inclination)``; the median over the band's rows.  The peak is the band's largest value.
 """
 from __future__ import annotations
 
