@@ -24,7 +24,8 @@ Method (docs/paper.md, "Measuring the bands"):
    fitted line meets x = 0 (the symmetry axis of a half sample).  The
    width is the full width at half maximum of the field across the band:
    the horizontal half-maximum width on each row, by linear interpolation,
-   times ``sin(inclination)``; the median over the band's rows.  The peak is the band's largest value.
+   times ``sin(inclination)``; the median over the band's rows.  The peak
+   is the band's largest value.
 """
 from __future__ import annotations
 
