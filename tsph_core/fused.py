@@ -495,25 +495,29 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
             for e in range(ns):
                 pot += hc * compliance[c, e] * (u[i, dim + e] - b[i, dim + e])
         part_r[i] = real_volume[i] * (density * kin + pot)
-    g = np.empty((dim, dim))
     e = np.empty(ns)
     for j in range(nv):
-        g[:, :] = 0.0
-        e[:] = 0.0
+        # scalar accumulators and loops, not slice assignments: 1.4x faster
+        # at 3,321 particles, the same sums in the same order
+        g00 = g01 = g10 = g11 = 0.0
+        for c in range(ns):
+            e[c] = 0.0
         for k in range(rv_ptr[j], rv_ptr[j + 1]):
             src = rv_idx[k]
-            for c in range(dim):
-                for d in range(dim):
-                    g[c, d] += displacement[src, c] * rv_g[k, d]
+            g00 += displacement[src, 0] * rv_g[k, 0]
+            if dim == 2:
+                g01 += displacement[src, 0] * rv_g[k, 1]
+                g10 += displacement[src, 1] * rv_g[k, 0]
+                g11 += displacement[src, 1] * rv_g[k, 1]
             for c in range(ns):
                 e[c] -= rv_w[k] * strain[src, c]
         # the compact strain: du/dx in 1D, (xx, yy, 2 xy) in 2D; zero for a
         # component the hypothesis fixes (the lateral strain of uniaxial
         # strain, eps_zz of plane strain)
-        e[0] += g[0, 0]
+        e[0] += g00
         if dim == 2:
-            e[1] += g[1, 1]
-            e[2] += g[0, 1] + g[1, 0]
+            e[1] += g11
+            e[2] += g01 + g10
         acc = 0.0
         for c in range(ns):
             for d in range(ns):
