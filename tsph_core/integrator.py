@@ -279,9 +279,9 @@ class TaylorIntegrator:
             self.channels[0] = before - energy.kinetic(V, rho, velocity) \
                 - energy.strain(V, self.compliance, stress)
         for vc in self.boundary.velocity:  # the velocity constraints' work, in order
-            v = velocity[vc.indices, vc.component]
-            self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (vc.value(t + dt) ** 2 - v ** 2))
-            velocity[vc.indices, vc.component] = vc.value(t + dt)
+            v, value = velocity[vc.indices, vc.component], vc.value(t + dt)
+            self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (value ** 2 - v ** 2))
+            velocity[vc.indices, vc.component] = value
         self.boundary.impose(t + dt, velocity, stress)
 
     # -- the viscoplastic source (tsph_core/source.py) ------------------------

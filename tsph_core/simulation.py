@@ -225,19 +225,21 @@ class Simulation:
         (docs/numerics.md, "Where the energy goes"); :meth:`physical_balance`
         leaves the two numerical channels out."""
         e = self.energy()
-        stored = (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
-                  + self.hourglass_energy() + self.filter_dissipation)
         work = e["external_work"] + self.constraint_work
-        return stored / work if work else float("nan")
+        return (self._stored(e) + self.filter_dissipation) / work if work else float("nan")
 
     def physical_balance(self) -> float:
         """``(K + U - U0 + D_vp + E_hg) / W``: the balance without the filter's
         dissipation and the constraints' work (:meth:`balance`); below 1 by
         what the filter removed."""
         e = self.energy()
-        stored = (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
-                  + self.hourglass_energy())
-        return stored / e["external_work"] if e["external_work"] else float("nan")
+        return self._stored(e) / e["external_work"] if e["external_work"] else float("nan")
+
+    def _stored(self, e) -> float:
+        """``K + U - U0 + D_vp + E_hg`` from :meth:`energy`'s ``e``: the part
+        both balances share."""
+        return (e["kinetic"] + e["strain"] - self.initial_strain_energy + self.vp_dissipation
+                + self.hourglass_energy())
 
     def step(self, k: int = 1) -> None:
         """Advance ``k`` steps of size ``dt``.
