@@ -118,7 +118,7 @@ def test_driven_source_holds_a_free_side_stress_and_matches_radau():
     out = start + tau * rate @ Dh.T
     q = q0.copy()
     work, status = np.zeros(1), np.zeros(1, dtype=np.int64)
-    fused._compiled_source()(m.kernel, m.pack(p), np.ascontiguousarray(Dh[None]),
+    fused._compiled_source()(pointwise.address(m.kernel), m.pack(p), np.ascontiguousarray(Dh[None]),
                              np.zeros(1, dtype=np.int64), D, np.linalg.inv(D), np.ones(1),
                              start, q, rate, tau, 1e-8, out, 0, work, status)
     assert status[0] == pointwise.OK
@@ -163,6 +163,16 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
         change = np.abs(exact[:3] - y0[:3]).max()
         assert change > 1e-3 * np.abs(y0[:3]).max()  # the interval does relax
         assert np.abs(y[:3] - exact[:3]).max() <= bound * change, (rtol, steps)
+        # the per-step loop, which takes the kernel's address, not the kernel:
+        # the same function, so the same steps bit for bit
+        stress, state = y0[None, :3].copy(), y0[None, 3:].copy()
+        work, status = np.zeros(1), np.zeros(1, dtype=np.int64)
+        assert pointwise.relax(pointwise.address(m.kernel), m.pack(p),
+                               np.ascontiguousarray(D[None]), np.zeros(1, dtype=np.int64),
+                               np.linalg.inv(D), np.ones(1), stress, state, tau, rtol, work,
+                               status) == 1
+        assert status[0] == pointwise.OK
+        np.testing.assert_array_equal(np.concatenate([stress[0], state[0]]), y)
 
 
 def _run(path, backend, end=None, threads=None, coupling="split", **edit):

@@ -37,7 +37,7 @@ from numba import prange, types
 from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
-from .pointwise import (CHUNK as SOURCE_CHUNK, KERNEL_TYPE, MAX_STEPS, OK, TOO_MANY_STEPS,
+from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS, _kernel_at,
                         _scratch, _to_tensor, relax_one)
 from .scene import Scene
 
@@ -372,8 +372,8 @@ def _load(kernel, prm, D, start, end, q, rate, y, drive, w):
     return True
 
 
-def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volume, start, q,
-                   rate, tau, rtol, out, col, work, status):
+def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, volume, start,
+                   q, rate, tau, rtol, out, col, work, status):
     """The source inside a Taylor step (seed eqs. 12-13), particle by particle:
     from ``start[i]`` and ``q[i]``, integrate
 
@@ -389,13 +389,15 @@ def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volum
     ends of its elastic path keeps the elastic update.  ``work[i]`` is the
     energy dissipated, ``volume[i] sigma_mid : (tau eps_dot - C Delta sigma)``;
     ``status[i]`` an error code of :mod:`tsph_core.pointwise`.  Returns the
-    number integrated.
+    number integrated.  ``kernel_at`` is the model kernel's
+    :func:`tsph_core.pointwise.address`.
 
     Step 1 calls it for the virtual particles (``tau = dt/2``, from ``N_rv
     sigma`` and ``N_rv q``, into the stress columns of ``u_half``), step 2
     for the real ones (``tau = dt``, from their own ``sigma^n``, ``q^n``).
     Compiled on first use (:func:`_compiled_source`), so that a run without
     the taylor coupling never compiles it."""
+    kernel = _kernel_at(kernel_at[0], kernel_at[1])
     n, ns = start.shape
     nq = q.shape[1]
     floor = 1e-9 * np.abs(drive_stiff).max()
@@ -432,7 +434,7 @@ def source_in_step(kernel, prm, stiffs, stiff_id, drive_stiff, compliance, volum
     return counts.sum()
 
 
-_SOURCE_SIG = types.int64(KERNEL_TYPE, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
+_SOURCE_SIG = types.int64(_i, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
                           types.float64, types.float64, _m, types.int64, _v, _i)
 _COMPILED_SOURCE = []
 
@@ -694,6 +696,7 @@ class CompiledIntegrator:
             self._compiled_source = pointwise.has_kernel(model)
             if self._compiled_source:
                 self._prm = np.ascontiguousarray(model.pack(parameters), dtype=float)
+                self._kernel_at = pointwise.address(model.kernel)
             self._held_key = None
             #: prescribed non-zero tractions: the held pattern can change in time
             self._loaded = any(not is_free(tc) for tc in boundary.traction)
@@ -827,7 +830,7 @@ class CompiledIntegrator:
         stress update."""
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = self._ops
         u, uh, g2, a, b, d, sv, rate_v = self._bufs
-        D, inv_rho, kernel = self.elastic, 1.0 / self.density, self.model.kernel
+        D, inv_rho, kernel = self.elastic, 1.0 / self.density, self._kernel_at
         ph = self.phases
         if self._loaded:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
@@ -875,7 +878,7 @@ class CompiledIntegrator:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t)
         if not self._compiled_source:
             return self._relax_numpy(t, stress, state, tau)
-        n = pointwise.relax(self.model.kernel, self._prm, self._stiffs, self._stiff_id,
+        n = pointwise.relax(self._kernel_at, self._prm, self._stiffs, self._stiff_id,
                             self.compliance, self.scene.real.volume, stress, state, tau,
                             pointwise.RTOL, self._work, self._status)
         self.active_fraction = n / stress.shape[0]

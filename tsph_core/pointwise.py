@@ -44,6 +44,9 @@ import functools
 import numba
 import numpy as np
 from numba import prange, types
+from numba.core import cgutils
+from numba.experimental import function_type as _function_type
+from numba.extending import intrinsic
 
 from .model import KERNEL_SIGNATURE
 
@@ -75,7 +78,7 @@ KERNEL_TYPE = types.FunctionType(KERNEL_SIGNATURE)
 _v, _m = types.float64[::1], types.float64[:, ::1]
 # explicit signatures taking the kernel as a first-class function: compiled
 # once, cached on disk, and shared by every model
-_RELAX_SIG = types.int64(KERNEL_TYPE, _v, types.float64[:, :, ::1], types.int64[::1], _m, _v,
+_RELAX_SIG = types.int64(types.int64[::1], _v, types.float64[:, :, ::1], types.int64[::1], _m, _v,
                          _m, _m, types.float64, types.float64, _v, types.int64[::1])
 _EVAL_SIG = types.Tuple((_m, _m))(KERNEL_TYPE, _v, _m, _m)
 _PATH_SIG = types.UniTuple(types.int64, 2)(KERNEL_TYPE, _v, _m, _v, _v, types.int64,
@@ -85,6 +88,43 @@ _ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
 
 #: status codes
 OK, NONFINITE, TOO_MANY_STEPS = 0, 1, 2
+
+
+def address(kernel) -> np.ndarray:
+    """``int64[2]``: the two entry points of a compiled kernel that a
+    first-class function value holds, its C wrapper and its Numba function.
+
+    The per-step loops (:func:`relax`, :func:`tsph_core.fused.source_in_step`)
+    take this array instead of the kernel and rebuild the function value
+    with :func:`_kernel_at`.  Passing the kernel object itself from Python
+    costs 20-70 us a call: Numba looks both addresses up through its Python
+    API on every call (``numba.experimental.function_type``), which on a
+    1D bar of 201 particles was most of a step.  Computed once per run; the
+    kernel must stay alive meanwhile (a model class holds it)."""
+    sig = KERNEL_SIGNATURE
+    jit = getattr(_function_type, "_get_jit_address", None)
+    return np.array([_function_type._get_wrapper_address(kernel, sig),
+                     jit(kernel, sig) if jit is not None else 0], dtype=np.int64)
+
+
+@intrinsic
+def _kernel_at(typingctx, c_addr, jit_addr):
+    """The kernel whose :func:`address` is ``(c_addr, jit_addr)``, as a
+    ``KERNEL_TYPE`` value: the struct Numba builds when it unboxes a
+    kernel object, filled from the two addresses (a zero ``jit_addr`` is
+    called through the C wrapper)."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.create_struct_proxy(KERNEL_TYPE)(context, builder)
+        ptr = context.get_value_type(types.voidptr)
+        names = set(context.data_model_manager[KERNEL_TYPE]._fields)
+        for name in names:
+            setattr(fn, name, cgutils.get_null_value(ptr))
+        setattr(fn, "c_addr" if "c_addr" in names else "addr", builder.inttoptr(args[0], ptr))
+        if "jit_addr" in names:
+            fn.jit_addr = builder.inttoptr(args[1], ptr)
+        return fn._getvalue()
+
+    return KERNEL_TYPE(types.int64, types.int64), codegen
 
 
 def typed_on_first_call(signature, **options):
@@ -375,10 +415,11 @@ def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
 
 
 @typed_on_first_call(_RELAX_SIG, parallel=True)
-def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
+def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
           work, status):
     """Relax every real particle over tau, in place; returns the number active.
 
+    ``kernel_at`` is the model kernel's :func:`address`;
     ``stiffs[stiff_id[i]]`` is particle i's stiffness; ``work[i]`` receives
     the energy density dissipated, ``sigma_mid : Delta eps_vp`` with
     ``Delta eps_vp = -C (sigma_new - sigma_old)`` at frozen strain (C the
@@ -386,6 +427,7 @@ def relax(kernel, prm, stiffs, stiff_id, compliance, volume, stress, state, tau,
     (:data:`OK`, :data:`NONFINITE`, :data:`TOO_MANY_STEPS`).  Each particle is
     integrated independently, so the result does not depend on the thread
     count."""
+    kernel = _kernel_at(kernel_at[0], kernel_at[1])
     n, ns = stress.shape
     nq = state.shape[1]
     floor = 1e-9 * np.abs(stiffs[0]).max()
