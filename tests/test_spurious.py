@@ -98,6 +98,26 @@ def test_run_summary_warns_above_one_percent(capsys):
     cli._warn_spurious(sim)
     err = capsys.readouterr().err
     assert "spurious-mode energy" in err and "warning" in err
+    # and it says where: on the free side x = 1, or the virtual column next to it
+    at = float(err.split("spacings of x = (")[1].split(",")[0])
+    assert at >= 1.0 - 0.5 / (N - 1) - 1e-3  # printed to four digits
+
+
+@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def test_the_peak_is_where_the_pattern_was_put(backend):
+    """A checkerboard velocity confined to two spacings around one interior
+    point: the largest share of the spurious-mode energy is within a spacing
+    of it, and most of the energy within three."""
+    sim = _sim(backend=backend)
+    x, y = sim.real.x.T
+    d = 1.0 / (N - 1)
+    centre = np.array([0.5, 0.25])
+    i, j = np.rint(x / d).astype(int), np.rint(y / d).astype(int)
+    near = np.hypot(x - centre[0], y - centre[1]) <= 2 * d + 1e-12
+    sim.real.velocity[:, 1] = np.where(near, (-1.0) ** (i + j), 0.0)
+    at, share = sim.spurious_peak()
+    assert np.hypot(*(at - centre)) <= d + 1e-12
+    assert share > 0.7
 
 
 @pytest.mark.parametrize("dim, hypothesis", [(1, None), (2, "plane_stress"), (2, "plane_strain")])
@@ -119,3 +139,13 @@ def test_the_compiled_diagnostic_equals_the_reference_formula(dim, hypothesis):
     assert expected > 0.1
     assert ig.spurious_energy(r.velocity, r.stress, sim.displacement, sim.strain) == \
         pytest.approx(expected, rel=1e-12)
+    # and particle by particle, the shares the warning locates the energy by
+    want = energy.spurious_shares(hourglass.build(sim.scene.rv, sim.scene.vr,
+                                                  sim.scene.real.volume),
+                                  sim.scene.rv, sim.scene.virtual.volume, sim.density,
+                                  sim.elastic, sim.compliance, r.velocity, r.stress,
+                                  sim.displacement, sim.strain)
+    got = ig.spurious_shares(r.velocity, r.stress, sim.displacement, sim.strain)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-14 * expected)
+    assert sum(w.sum() for w in want) == pytest.approx(expected, rel=1e-14)

@@ -222,15 +222,19 @@ SPURIOUS_WARNING = 0.01
 
 def _warn_spurious(sim) -> None:
     """Warn (on stderr, whatever --quiet says) when the energy in the patterns
-    the virtual particles cannot see exceeds 1 % of the strain energy."""
+    the virtual particles cannot see exceeds 1 % of the strain energy, and
+    say where most of it sits."""
     spurious, strain = sim.spurious_energy(), sim.strain_energy()
     if strain > 0 and spurious > SPURIOUS_WARNING * strain:
         ratio = spurious / strain
         size = f"{ratio:.3g} times" if ratio >= 1 else f"{100 * ratio:.2g} % of"
+        at, near = sim.spurious_peak()
+        where = ", ".join(f"{c:.4g}" for c in at)
         print(f"tsph: warning: spurious-mode energy (checkerboard and odd-even lattice "
               f"patterns) is {size} the strain energy at the end, above "
-              f"{100 * SPURIOUS_WARNING:g} %: fields next to fixed/free corners are not to be "
-              f"trusted (history/spurious_energy; docs/numerics.md)", file=sys.stderr)
+              f"{100 * SPURIOUS_WARNING:g} %; {100 * near:.0f} % of it lies within three "
+              f"spacings of x = ({where}) m, where the fields are not to be trusted "
+              f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
 
 
 def cmd_check(args) -> int:

@@ -31,10 +31,13 @@ def checkerboard(nx: int, ny: int) -> np.ndarray:
     return ((-1.0) ** (i + j)).ravel()
 
 
-def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic: np.ndarray,
-             compliance: np.ndarray, velocity: np.ndarray, stress: np.ndarray,
-             displacement: np.ndarray, total_strain: np.ndarray) -> float:
-    r"""Energy in the patterns the virtual particles cannot see [J/m in 2D].
+def spurious_shares(hourglass, rv, virtual_volume: np.ndarray, density: float,
+                    elastic: np.ndarray, compliance: np.ndarray, velocity: np.ndarray,
+                    stress: np.ndarray, displacement: np.ndarray,
+                    total_strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""Energy in the patterns the virtual particles cannot see [J/m in 2D],
+    particle by particle: ``(real, virtual)``, each particle's share, whose
+    sum is :func:`spurious`.
 
     Two parts.  With ``H = I - N_vr N_rv`` (:mod:`tsph_core.hourglass`), the
     identity on the checkerboard and on the odd-even patterns along lattice
@@ -57,8 +60,9 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
     velocity and stress only.
     """
     vol = hourglass.volume
-    patterns = (kinetic(vol, density, hourglass.modes(velocity))
-                + strain(vol, compliance, hourglass.modes(stress)))
+    hv, hs = hourglass.modes(velocity), hourglass.modes(stress)
+    patterns = 0.5 * vol * (density * np.einsum("ij,ij->i", hv, hv)
+                            + np.einsum("ij,ij->i", hs @ compliance, hs))
     grad = rv.gradient(displacement)  # (n_virtual, dim, dim): du_c / dx_d
     if grad.shape[1] == 1:
         compact = grad[:, 0, :1]
@@ -70,5 +74,15 @@ def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic:
             cols.append(np.zeros(grad.shape[0]))
         compact = np.column_stack(cols)
     e = compact - rv.interpolate(total_strain)
-    # 1/2 sum_v V_v e . D e: the strain-energy quadrature with D for D^-1
-    return patterns + strain(virtual_volume, elastic, e)
+    # 1/2 V_v e . D e: the strain-energy quadrature with D for D^-1
+    return patterns, 0.5 * virtual_volume * np.einsum("ij,ij->i", e @ elastic, e)
+
+
+def spurious(hourglass, rv, virtual_volume: np.ndarray, density: float, elastic: np.ndarray,
+             compliance: np.ndarray, velocity: np.ndarray, stress: np.ndarray,
+             displacement: np.ndarray, total_strain: np.ndarray) -> float:
+    """The spurious-mode energy [J/m in 2D]: the sum of :func:`spurious_shares`
+    (its formula)."""
+    real, virtual = spurious_shares(hourglass, rv, virtual_volume, density, elastic, compliance,
+                                    velocity, stress, displacement, total_strain)
+    return float(real.sum() + virtual.sum())

@@ -728,6 +728,13 @@ class CompiledIntegrator:
             self.scene.virtual.volume, self.density, self.compliance, self.elastic, velocity,
             stress, displacement, strain, *self._spurious_bufs))
 
+    def spurious_shares(self, velocity, stress, displacement, strain):
+        """Each particle's share of :meth:`spurious_energy`, ``(real, virtual)``
+        [J/m in 2D] (:func:`tsph_core.energy.spurious_shares`)."""
+        self.spurious_energy(velocity, stress, displacement, strain)
+        part_r, part_v = self._spurious_bufs[3:]
+        return 0.5 * part_r, 0.5 * part_v
+
     # -- set-up ----------------------------------------------------------------
     def _flatten_closures(self, empty=False):
         rows, comps, ptr, src, grad, slot = [], [], [0], [], [], []

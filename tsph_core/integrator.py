@@ -154,6 +154,13 @@ class TaylorIntegrator:
                                self.density, self.elastic, self.compliance,
                                velocity, stress, displacement, strain)
 
+    def spurious_shares(self, velocity, stress, displacement, strain):
+        """Each particle's share of it, ``(real, virtual)``:
+        :func:`tsph_core.energy.spurious_shares`."""
+        return energy.spurious_shares(self.hourglass, self.scene.rv, self.scene.virtual.volume,
+                                      self.density, self.elastic, self.compliance,
+                                      velocity, stress, displacement, strain)
+
     def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
              strain=None):
         """Advance in place from t to t + dt.

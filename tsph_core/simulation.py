@@ -295,6 +295,20 @@ class Simulation:
         return self.integrator.spurious_energy(r.velocity, r.stress, self.displacement,
                                                self.strain)
 
+    def spurious_peak(self, radius: float = 3.0) -> tuple[np.ndarray, float]:
+        """Where the spurious-mode energy sits: the position [m] of the particle
+        (real or virtual) with the largest share of :meth:`spurious_energy`, and
+        the fraction of it held within ``radius`` lattice spacings of there."""
+        r = self.real
+        real, virtual = self.integrator.spurious_shares(r.velocity, r.stress, self.displacement,
+                                                        self.strain)
+        x = np.concatenate([r.x, self.scene.virtual.x])
+        share = np.concatenate([real, virtual])
+        total = share.sum()
+        at = x[int(np.argmax(share))]
+        near = np.linalg.norm(x - at, axis=1) <= radius * self.scene.spacing * (1 + 1e-9)
+        return at, float(share[near].sum() / total) if total > 0 else 0.0
+
     def _check(self) -> None:
         r = self.real
         for name, field, limit, labels in (
