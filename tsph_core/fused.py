@@ -37,8 +37,8 @@ from numba import prange, types
 from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
-from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS, _kernel_at,
-                        _scratch, _to_tensor, relax_one)
+from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
+                        _components_to_tensor, _copy_stiffness, _kernel_at, _scratch, relax_one)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -309,7 +309,7 @@ def _flushed(x):
     return 0.0 if abs(x) < FLUSH_BELOW else x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     """``sigma' = drive - D' eps_dot_vp``, ``q' = q_dot`` over tau for one
     particle, in place on y: ROS3P under error control with the stiffness cap
@@ -347,29 +347,21 @@ def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     return OK
 
 
-@numba.njit(cache=True)
-def _load(kernel, prm, D, start, end, q, rate, y, drive, w):
-    """Load ``y = (start, q)`` and ``drive = D rate`` for :func:`driven`; False,
-    with nothing loaded, when the particle is below yield at both ``start``
-    and ``end`` of its elastic path (the elastic update stands)."""
-    sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
-    ns, nq = start.size, q.size
-    for a in range(nq):
-        qv[a] = q[a]
-    _to_tensor(end, sig4)
-    if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
-        _to_tensor(start, sig4)
-        if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
-            return False
+@numba.njit(cache=True, inline="always")
+def _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive):
+    """Load particle i for :func:`driven`: ``y = (start[i], q[i])``, ``stiff =
+    stiffs[stiff_id[i]]`` and ``drive = stiff rate[i]``, element by element
+    (no array view made per particle)."""
+    ns, nq = start.shape[1], q.shape[1]
+    _copy_stiffness(stiffs, stiff_id[i], stiff)
     for a in range(ns):
         acc = 0.0
         for b in range(ns):
-            acc += D[a, b] * rate[b]
+            acc += stiff[a, b] * rate[i, b]
         drive[a] = acc
-        y[a] = start[a]
+        y[a] = start[i, a]
     for a in range(nq):
-        y[ns + a] = q[a]
-    return True
+        y[ns + a] = q[i, a]
 
 
 def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, volume, start,
@@ -405,17 +397,26 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
     counts = np.zeros(nchunk, dtype=np.int64)
     for c in prange(nchunk):
         w = _scratch(ns, nq)
+        sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y, y0, drive, zero = np.empty(ns + nq), np.empty(ns + nq), np.empty(ns), np.zeros(ns)
+        stiff = np.empty((ns, ns))
         for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
             status[i] = OK
             work[i] = 0.0
+            # the yield check at both ends of the elastic path, here and not in
+            # a call: most particles are elastic, and a call that takes the
+            # scratch tuple made this loop 2.7 times slower where none yields
+            for a in range(nq):
+                qv[a] = q[i, a]
+            _components_to_tensor(out, i, col, ns, sig4)
+            if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
+                _components_to_tensor(start, i, 0, ns, sig4)
+                if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
+                    continue  # below yield at both ends: the elastic update stands
             # the drive D' eps_dot with the particle's own (held-stress) stiffness:
             # a held component is neither driven nor relaxed
-            if not _load(kernel, prm, stiffs[stiff_id[i]], start[i], out[i, col:col + ns], q[i],
-                         rate[i], y, drive, w):
-                continue
-            code = driven(kernel, prm, stiffs[stiff_id[i]], drive, y, ns, nq, tau, rtol, floor,
-                          w, y0, zero)
+            _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive)
+            code = driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero)
             status[i] = code
             if code != OK:
                 continue

@@ -158,6 +158,24 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
 
 
 @numba.njit(cache=True)
+def _components_to_tensor(rows, i, col, ns, sig4):
+    """:func:`_to_tensor` of the ``ns`` components ``rows[i, col:col + ns]``,
+    read element by element: the per-particle loops make no array view.  In
+    a parallel loop a view made per particle (``stress[i]``) cost more than
+    the yield check itself, 2.5 times on one thread and 3 on two: its
+    reference count is updated atomically."""
+    sig4[0] = rows[i, col]
+    sig4[1] = sig4[2] = sig4[3] = 0.0
+    if ns == 2:  # uniaxial strain: the lateral stress on yy and zz
+        sig4[1] = sig4[2] = rows[i, col + 1]
+    if ns >= 3:
+        sig4[1] = rows[i, col + 1]
+        sig4[3] = rows[i, col + 2]
+    if ns == 4:
+        sig4[2] = rows[i, col + 3]
+
+
+@numba.njit(cache=True)
 def _to_tensor(stress, sig4):
     """Stress array -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); uniaxial strain
     (xx, l) -> (xx, l, l, 0); plane stress
@@ -171,6 +189,15 @@ def _to_tensor(stress, sig4):
         sig4[3] = stress[2]
     if stress.shape[0] == 4:
         sig4[2] = stress[3]
+
+
+@numba.njit(cache=True)
+def _copy_stiffness(stiffs, k, stiff):
+    """``stiff[:] = stiffs[k]``, element by element (no view; see
+    :func:`_components_to_tensor`)."""
+    for a in range(stiff.shape[0]):
+        for b in range(stiff.shape[1]):
+            stiff[a, b] = stiffs[k, a, b]
 
 
 @numba.njit(cache=True)
@@ -439,10 +466,11 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
         sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y = np.empty(ns + nq)
         old = np.empty(ns)
+        stiff = np.empty((ns, ns))
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             # the yield check alone first: most particles are elastic, and
             # this costs a fifth of a call of relax_one that takes no step
-            _to_tensor(stress[i], sig4)
+            _components_to_tensor(stress, i, 0, ns, sig4)
             for a in range(nq):
                 qv[a] = state[i, a]
             status[i] = OK
@@ -454,8 +482,9 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
                 old[a] = stress[i, a]
             for a in range(nq):
                 y[ns + a] = state[i, a]
-            code, steps = relax_one(kernel, prm, stiffs[stiff_id[i]], frozen, y, ns, nq, tau,
-                                    rtol, floor, w, 0.0, np.int64(MAX_STEPS))
+            _copy_stiffness(stiffs, stiff_id[i], stiff)
+            code, steps = relax_one(kernel, prm, stiff, frozen, y, ns, nq, tau, rtol, floor, w,
+                                    0.0, np.int64(MAX_STEPS))
             status[i] = code
             work[i] = 0.0
             if steps == 0 or code != OK:
