@@ -351,7 +351,7 @@ def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
 def _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive):
     """Load particle i for :func:`driven`: ``y = (start[i], q[i])``, ``stiff =
     stiffs[stiff_id[i]]`` and ``drive = stiff rate[i]``, element by element
-    (no array view made per particle)."""
+    (the whole arrays and an index, no row views)."""
     ns, nq = start.shape[1], q.shape[1]
     _copy_stiffness(stiffs, stiff_id[i], stiff)
     for a in range(ns):

@@ -76,8 +76,9 @@ CHUNK = 64
 
 KERNEL_TYPE = types.FunctionType(KERNEL_SIGNATURE)
 _v, _m = types.float64[::1], types.float64[:, ::1]
-# explicit signatures taking the kernel as a first-class function: compiled
-# once, cached on disk, and shared by every model
+# explicit signatures taking the kernel as a first-class function (or, for
+# the per-step relax, its address): compiled once, cached on disk, and
+# shared by every model
 _RELAX_SIG = types.int64(types.int64[::1], _v, types.float64[:, :, ::1], types.int64[::1], _m, _v,
                          _m, _m, types.float64, types.float64, _v, types.int64[::1])
 _EVAL_SIG = types.Tuple((_m, _m))(KERNEL_TYPE, _v, _m, _m)
@@ -97,9 +98,10 @@ def address(kernel) -> np.ndarray:
     The per-step loops (:func:`relax`, :func:`tsph_core.fused.source_in_step`)
     take this array instead of the kernel and rebuild the function value
     with :func:`_kernel_at`.  Passing the kernel object itself from Python
-    costs 20-70 us a call: Numba looks both addresses up through its Python
-    API on every call (``numba.experimental.function_type``), which on a
-    1D bar of 201 particles was most of a step.  Computed once per run; the
+    cost 66-101 us a call against 0.6-1.0 us (benchmarks/kernel_handoff.py):
+    Numba looks both addresses up through its Python API on every call
+    (``numba.experimental.function_type``), which on a 1D bar of 201
+    particles was 64 % of a step.  Computed once per run; the
     kernel must stay alive meanwhile (a model class holds it)."""
     sig = KERNEL_SIGNATURE
     jit = getattr(_function_type, "_get_jit_address", None)
@@ -160,10 +162,8 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
 @numba.njit(cache=True)
 def _components_to_tensor(rows, i, col, ns, sig4):
     """:func:`_to_tensor` of the ``ns`` components ``rows[i, col:col + ns]``,
-    read element by element: the per-particle loops make no array view.  In
-    a parallel loop a view made per particle (``stress[i]``) cost more than
-    the yield check itself, 2.5 times on one thread and 3 on two: its
-    reference count is updated atomically."""
+    read element by element, so that a per-particle loop passes the whole
+    array and an index rather than a row view."""
     sig4[0] = rows[i, col]
     sig4[1] = sig4[2] = sig4[3] = 0.0
     if ns == 2:  # uniaxial strain: the lateral stress on yy and zz
@@ -193,8 +193,8 @@ def _to_tensor(stress, sig4):
 
 @numba.njit(cache=True)
 def _copy_stiffness(stiffs, k, stiff):
-    """``stiff[:] = stiffs[k]``, element by element (no view; see
-    :func:`_components_to_tensor`)."""
+    """``stiff[:] = stiffs[k]``, element by element, into the particle's
+    scratch."""
     for a in range(stiff.shape[0]):
         for b in range(stiff.shape[1]):
             stiff[a, b] = stiffs[k, a, b]
