@@ -8,9 +8,10 @@ virtual particles after step 1 and the real ones in step 2) at steps 100
 fresh copies, best of 15.  With checkout paths as arguments, each is run in
 its own process, in turn, twice, so that a change can be measured against
 the code before it on the same noisy machine (``git worktree add``); every
-checkout must give the same fields.
+checkout must give the same fields, unless ``--different`` (a change of
+the integration itself), when the table also gives how far apart they are.
 
-    python benchmarks/source_loop.py [CHECKOUT ...]
+    python benchmarks/source_loop.py [--different] [CHECKOUT ...]
 
 Writes benchmarks/results/source_loop.{json,txt}.  About 1 minute per
 checkout and round once compiled (an empty compile cache adds 30 s).
@@ -71,7 +72,9 @@ def main():
     if len(sys.argv) > 2 and sys.argv[1] == "--one":
         print(json.dumps(measure(sys.argv[2])))
         return
-    trees = sys.argv[1:] or [str(ROOT)]
+    args = sys.argv[1:]
+    different = "--different" in args  # a change of the integration: fields may differ
+    trees = [a for a in args if a != "--different"] or [str(ROOT)]
     runs = {t: [] for t in trees}
     for _ in range(2):
         for t in trees:
@@ -79,8 +82,9 @@ def main():
                                   text=True, check=True, cwd=t)
             runs[t].append(json.loads(done.stdout.splitlines()[-1]))
     checks = {r["checksum"] for t in trees for r in runs[t]}
-    if len(checks) != 1:
-        raise SystemExit(f"the checkouts give different fields: {sorted(checks)}")
+    if len(checks) != 1 and not different:
+        raise SystemExit(f"the checkouts give different fields: {sorted(checks)} "
+                         "(--different to compare anyway)")
     first = runs[trees[0]][0]["rows"]
     lines = ["step  particles  integrated  " + "  ".join(f"{Path(t).name:>16}" for t in trees)]
     for k, r in enumerate(first):
@@ -89,6 +93,9 @@ def main():
                      + "  ".join(f"{b:>13.0f} us" for b in best))
     totals = [min(run["total_ms"] for run in runs[t]) for t in trees]
     lines.append("sum" + " " * 27 + "  ".join(f"{x:>13.2f} ms" for x in totals))
+    sums = [runs[t][0]["checksum"] for t in trees]
+    lines.append("sum |stress| at step 1,600, relative to the first: "
+                 + "  ".join(f"{c / sums[0] - 1:+.2e}" for c in sums))
     if len(trees) > 1:
         lines.append("ratio to the first" + " " * 12
                      + "  ".join(f"{totals[0] / x:>16.2f}" for x in totals))
