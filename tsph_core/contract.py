@@ -292,7 +292,7 @@ def _kernel_agrees(cls, prm, stress, state, ep, qd, fail):
 
 def _jacobian_agrees(cls, prm, stress, state, fail):
     """The kernel's ``jac`` against central differences at the active probe points."""
-    from .pointwise import _to_tensor
+    from .pointwise import _components_to_tensor
 
     packed = np.ascontiguousarray(cls.pack(prm), dtype=float)
     nq = state.shape[1]
@@ -304,9 +304,10 @@ def _jacobian_agrees(cls, prm, stress, state, fail):
         on = cls.kernel(packed, sig4, q, e, r, np.empty((k, k)), False)
         return np.concatenate([e, r]), on
 
+    rows = np.ascontiguousarray(stress, dtype=float)
     for i in range(stress.shape[0]):
         sig4 = np.zeros(4)
-        _to_tensor(np.ascontiguousarray(stress[i]), sig4)
+        _components_to_tensor(rows, i, 0, rows.shape[1], sig4)
         q = np.ascontiguousarray(state[i], dtype=float)
         try:
             if not cls.kernel(packed, sig4, q, ep, qd, jac, True):

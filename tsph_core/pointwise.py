@@ -161,9 +161,11 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
 
 @numba.njit(cache=True)
 def _components_to_tensor(rows, i, col, ns, sig4):
-    """:func:`_to_tensor` of the ``ns`` components ``rows[i, col:col + ns]``,
-    read element by element, so that a per-particle loop passes the whole
-    array and an index rather than a row view."""
+    """The ``ns`` stress components ``rows[i, col:col + ns]`` -> (xx, yy, zz,
+    xy): 1D (s, 0, 0, 0); uniaxial strain (xx, l) -> (xx, l, l, 0); plane
+    stress (xx, yy, xy) -> (xx, yy, 0, xy); plane strain (xx, yy, xy, zz) ->
+    (xx, yy, zz, xy).  Read element by element, so that a per-particle loop
+    passes the whole array and an index rather than a row view."""
     sig4[0] = rows[i, col]
     sig4[1] = sig4[2] = sig4[3] = 0.0
     if ns == 2:  # uniaxial strain: the lateral stress on yy and zz
@@ -173,22 +175,6 @@ def _components_to_tensor(rows, i, col, ns, sig4):
         sig4[3] = rows[i, col + 2]
     if ns == 4:
         sig4[2] = rows[i, col + 3]
-
-
-@numba.njit(cache=True)
-def _to_tensor(stress, sig4):
-    """Stress array -> (xx, yy, zz, xy): 1D (s, 0, 0, 0); uniaxial strain
-    (xx, l) -> (xx, l, l, 0); plane stress
-    (xx, yy, xy) -> (xx, yy, 0, xy); plane strain (xx, yy, xy, zz) -> (xx, yy, zz, xy)."""
-    sig4[:] = 0.0
-    sig4[0] = stress[0]
-    if stress.shape[0] == 2:  # uniaxial strain: the lateral stress on yy and zz
-        sig4[1] = sig4[2] = stress[1]
-    if stress.shape[0] >= 3:
-        sig4[1] = stress[1]
-        sig4[3] = stress[2]
-    if stress.shape[0] == 4:
-        sig4[2] = stress[3]
 
 
 @numba.njit(cache=True)
@@ -568,7 +554,7 @@ def evaluate(kernel, prm, stress, state):
     qrate = np.zeros((n, nq))
     sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
     for i in range(n):
-        _to_tensor(stress[i], sig4)
+        _components_to_tensor(stress, i, 0, ns, sig4)
         kernel(prm, sig4, state[i], ep4, qd, jac4, False)
         for j in range(ns):
             ep[i, j] = _rate_of(ns, j, ep4)
@@ -580,12 +566,12 @@ def evaluate(kernel, prm, stress, state):
 @typed_on_first_call(_ACTIVE_SIG)
 def evaluate_active(kernel, prm, stress, state):
     """The kernel's yield check for every particle."""
-    n = stress.shape[0]
+    n, ns = stress.shape
     nq = state.shape[1]
     out = np.zeros(n, dtype=np.bool_)
     sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
     for i in range(n):
-        _to_tensor(stress[i], sig4)
+        _components_to_tensor(stress, i, 0, ns, sig4)
         out[i] = kernel(prm, sig4, state[i], ep4, qd, jac4, False)
     return out
 
