@@ -82,6 +82,27 @@ def test_importing_the_package_and_the_help_load_no_heavy_module():
     assert tsph.Simulation.__name__ == "Simulation"  # and the names are still there
 
 
+def test_a_run_from_the_command_line_loads_neither_xarray_nor_dask(tmp_path):
+    """``tsph run`` writes its file with netCDF4 alone: xarray, and dask,
+    which xarray imports where it is installed, took 1.0-1.2 s of a small
+    run's 2.2-2.4 s (benchmarks/startup.py).  The file still reads as the
+    xarray datasets of the other tests here."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "bar.nc"
+    code = ("import sys, tsph_core.cli\n"
+            f"code = tsph_core.cli.main(['run', {str(ROOT / 'examples' / 'bar_pulse.toml')!r}, "
+            f"'-o', {str(out)!r}, '--quiet'])\n"
+            "print('CODE', code, 'HEAVY', [m for m in ('xarray', 'dask') if m in sys.modules])")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, cwd=tmp_path).stdout
+    assert "CODE 0 HEAVY []" in done, done
+    with tsph.open_result(out) as tree:
+        assert tree["history"].ds.sizes["time"] > 1
+        assert tree["probes"].ds["probe"].values.tolist() == ["middle"]
+
+
 def test_lattice_indices_and_the_grid_view(result):
     """fields carry the lattice indices i, j; tsph.on_lattice gives (time, y, x)
     with each value where the particle is."""

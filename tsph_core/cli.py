@@ -162,7 +162,7 @@ def cmd_run(args) -> int:
     t0 = _time.perf_counter()
     try:
         with _signals_stop(stop):
-            sim.run(out, callback=progress, restart=args.restart).close()
+            sim.record(out, callback=progress, restart=args.restart)
     except ValueError as exc:
         bar.close()
         if not str(exc).startswith("--restart"):

@@ -1,4 +1,4 @@
-"""Results as netCDF4, written through xarray as the run goes.
+"""Results as netCDF4, written as the run goes and read as xarray datasets.
 
 Three groups, each with an unlimited ``time`` dimension:
 
@@ -14,8 +14,8 @@ Three groups, each with an unlimited ``time`` dimension:
   and for a model with a source
   ``vp_dissipation``, ``active_fraction`` and ``max_<state>``.
 
-xarray creates the file and its metadata; appending along ``time`` uses the
-netCDF4 library directly, opening and closing the file for each block so
+The netCDF4 library creates the file, in the layout xarray reads (CF
+coordinates), and appends along ``time``, opening and closing the file for each block so
 that the file on disk is complete and readable between blocks.  A run that
 is killed leaves every block written before the kill.
 
@@ -245,6 +245,34 @@ def _attrs(v: Variable) -> dict:
     return {"units": v.units, "long_name": v.long_name}
 
 
+def _group(nc, name, along, fixed, variables, labels=None):
+    """Create group ``name`` as xarray would write it and read it back: an
+    unlimited ``time`` (NaN fill, which marks a record whose write was
+    interrupted), the dimension ``along = (name, size)`` (or none), the fixed
+    coordinates ``(name, values, units, long_name)`` along it without a fill
+    value, and ``variables`` over ``(time, along)``, NaN-filled, naming the
+    fixed coordinates in their CF ``coordinates`` attribute."""
+    g = nc.createGroup(name)
+    g.createDimension("time", None)
+    dims = ("time",)
+    if along is not None:
+        g.createDimension(*along)
+        dims += (along[0],)
+    g.createVariable("time", "f8", ("time",), fill_value=np.nan).setncatts(
+        {"units": "s", "long_name": "time"})
+    if labels is not None:
+        g.createVariable(along[0], str, (along[0],))[:] = np.array(labels, dtype=object)
+    for a, values, units, long_name in fixed:
+        var = g.createVariable(a, values.dtype, (along[0],), fill_value=None)
+        var.setncatts({"units": units, "long_name": long_name})
+        var[:] = values
+    coordinates = " ".join(a for a, *_ in fixed)
+    for v in variables:
+        var = g.createVariable(v.name, "f8", dims, fill_value=np.nan)
+        var.setncatts({**_attrs(v), **({"coordinates": coordinates} if coordinates else {})})
+    return g
+
+
 class Recorder:
     """Writes one run's results to ``path`` (see the module docstring)."""
 
@@ -264,11 +292,9 @@ class Recorder:
         self._rows = {"probes": [], "history": []}
         dim = sim.scene.dim
         version = getattr(sim.model, "version", "unknown")
-        import xarray as xr  # here, not at import: tsph check does without it
-
         from . import __version__
 
-        root = xr.Dataset(attrs={
+        root = {
             "title": "tsph result",
             "case": sim.case.model_dump_json(),
             "model": sim.model.name,
@@ -281,44 +307,27 @@ class Recorder:
             "Conventions": "CF-1.10",
             "comment": "SI units; stress tension positive; energies per unit "
                        + ("area" if dim == 1 else "thickness"),
-        })
-        root.to_netcdf(self.path, mode="w", engine="netcdf4")
-        x = sim.real.x
-        coords = {"time": ("time", np.zeros(0), {"units": "s", "long_name": "time"})}
-        for c, a in enumerate(AXES[:dim]):
-            coords[a] = ("particle", x[:, c], {"units": "m", "long_name": f"reference {a}"})
-        spacing = sim.scene.spacing
-        for c, a in enumerate(LATTICE[:dim]):  # the lattice indices, from 0 at the origin
-            coords[a] = ("particle", np.rint(x[:, c] / spacing).astype(np.int32),
-                         {"units": "1", "long_name": f"lattice index along {AXES[c]}"})
-        n = sim.real.n
-        fields = xr.Dataset(
-            {v.name: (("time", "particle"), np.zeros((0, n)), _attrs(v)) for v in self.fields},
-            coords=coords,
-        )
-        # no fill value on the reference positions; time keeps netCDF's
-        # default fill, which marks a record whose write was interrupted
-        fixed = {a: {"_FillValue": None} for a in AXES[:dim]}
-        on_lattice_too = {**fixed, **{a: {"_FillValue": None} for a in LATTICE[:dim]}}
-        fields.to_netcdf(self.path, group="fields", mode="a", unlimited_dims=["time"],
-                         engine="netcdf4", encoding=on_lattice_too)
-        if self.probe_names:
-            at = np.asarray([p.at for p in out.probes])
-            pcoords = {"time": coords["time"], "probe": ("probe", np.array(self.probe_names, dtype=object))}
-            for c, a in enumerate(AXES[:dim]):
-                pcoords[a] = ("probe", at[:, c], {"units": "m", "long_name": f"probe {a}"})
-            np_ = len(self.probe_names)
-            probes = xr.Dataset(
-                {v.name: (("time", "probe"), np.zeros((0, np_)), _attrs(v)) for v in self.probe_vars},
-                coords=pcoords,
-            )
-            probes.to_netcdf(self.path, group="probes", mode="a", unlimited_dims=["time"],
-                             engine="netcdf4", encoding=fixed)
-        if self.history:
-            hist = xr.Dataset({v.name: (("time",), np.zeros(0), _attrs(v)) for v in self.history},
-                              coords={"time": coords["time"]})
-            hist.to_netcdf(self.path, group="history", mode="a", unlimited_dims=["time"],
-                           engine="netcdf4")
+        }
+        x, spacing, n = sim.real.x, sim.scene.spacing, sim.real.n
+        # (name, values, units, long_name) of each group's fixed coordinates
+        fixed = [(a, x[:, c], "m", f"reference {a}") for c, a in enumerate(AXES[:dim])]
+        fixed += [(a, np.rint(x[:, c] / spacing).astype(np.int32), "1",  # from 0 at the origin
+                   f"lattice index along {AXES[c]}") for c, a in enumerate(LATTICE[:dim])]
+        # netCDF4 directly, not xarray: xarray's import (and, where dask is
+        # installed, dask's, which xarray makes to check for dask arrays)
+        # took 1.0-1.2 s of a run's start (benchmarks/startup.py)
+        import netCDF4
+
+        with netCDF4.Dataset(self.path, "w", format="NETCDF4") as nc:
+            nc.setncatts(root)
+            _group(nc, "fields", ("particle", n), fixed, self.fields)
+            if self.probe_names:
+                at = np.asarray([p.at for p in out.probes])
+                _group(nc, "probes", ("probe", len(self.probe_names)),
+                       [(a, at[:, c], "m", f"probe {a}") for c, a in enumerate(AXES[:dim])],
+                       self.probe_vars, labels=self.probe_names)
+            if self.history:
+                _group(nc, "history", None, [], self.history)
 
     @contextmanager
     def _append(self):

@@ -400,9 +400,16 @@ class Simulation:
         return self.time
 
     def run(self, path=None, callback=None, restart=None):
-        """Step to ``time.end``, recording to ``path`` (default ``output.file``).
+        """:meth:`record`, then the results as an ``xarray.DataTree``
+        (:func:`~tsph_core.recorder.open_result`)."""
+        from .recorder import open_result
 
-        Returns the results as an ``xarray.DataTree``.  The run writes to
+        return open_result(self.record(path, callback, restart))
+
+    def record(self, path=None, callback=None, restart=None) -> Path:
+        """Step to ``time.end``, recording to ``path`` (default ``output.file``),
+        and return ``path``.  (``tsph run`` calls this, not :meth:`run`, so
+        that it never imports xarray.)  The run writes to
         :func:`~tsph_core.recorder.partial_path` and renames it to ``path``
         when it completes.  On a numerical blow-up (:class:`NumericalFailure`),
         a write error (:class:`~tsph_core.recorder.OutputError`) or an
@@ -414,9 +421,9 @@ class Simulation:
         the run continues from its last snapshot (:meth:`restart`), with its
         records up to then copied first, and gives the file an uninterrupted
         run would."""
-        # the recorder (xarray, netCDF4) is imported when a run records, so
-        # that tsph check and an unrecorded advance() do without it
-        from .recorder import Recorder, check_space, claim, estimate_size, open_result
+        # the recorder (netCDF4) is imported when a run records, so that
+        # tsph check and an unrecorded advance() do without it
+        from .recorder import Recorder, check_space, claim, estimate_size
 
         out = self.case.output
         path = Path(path or out.file or "tsph.nc")
@@ -437,7 +444,7 @@ class Simulation:
                 rec.copy_records(restart, self.time)
             self._record(rec, probes is not None, callback, resumed=restart is not None)
             os.replace(partial, path)
-        return open_result(path)
+        return path
 
     def _record(self, rec, probes, callback, resumed=False) -> None:
         out = self.case.output

@@ -313,7 +313,7 @@ def run_case(data: dict, threads=None, outputs=()) -> dict:
             warnings.simplefilter("ignore")
             case = Case.model_validate(data, context={"force": True})
             sim = Simulation(case)
-            sim.run(case.output.file).close()
+            sim.record(case.output.file)
     except NumericalFailure as exc:
         message = str(exc)
     except Exception as exc:  # noqa: BLE001 - reported in the combined file
