@@ -44,17 +44,20 @@ def _random_start(sim, rng):
 
 
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
-@pytest.mark.parametrize("dim, hypothesis, cfl", [
-    (dim, hyp, LARGEST_CFL) for dim, hyp in SCENES] + [
-    # the default Courant number under the stress marker: the spectral radius
-    # test above covers it in CI, and these runs cost about 2 s each
-    pytest.param(dim, hyp, DEFAULT_CFL, marks=pytest.mark.stress) for dim, hyp in SCENES])
-def test_energy_does_not_grow_in_20000_steps(dim, hypothesis, bset, cfl, rng):
+@pytest.mark.parametrize("dim, hypothesis, cfl, steps", [
+    # CI: the largest Courant number, 5,000 steps (about 0.5 s each); the
+    # spectral radius test above covers the asymptotic growth at both cfl
+    (dim, hyp, LARGEST_CFL, 5000) for dim, hyp in SCENES] + [
+    # the long form under the stress marker: 20,000 steps at both Courant
+    # numbers (about 2 s each)
+    pytest.param(dim, hyp, cfl, 20000, marks=pytest.mark.stress)
+    for dim, hyp in SCENES for cfl in (DEFAULT_CFL, LARGEST_CFL)])
+def test_energy_does_not_grow(dim, hypothesis, bset, cfl, steps, rng):
     sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
                                        hypothesis=hypothesis))
     _random_start(sim, rng)
     e0 = total(sim)
-    sim.step(20000)
+    sim.step(steps)
     assert sim.external_work == 0.0
     assert total(sim) <= e0 * (1 + 1e-10)
 
@@ -100,7 +103,7 @@ def test_checkerboard_is_a_neutral_mode_without_the_filter():
 @pytest.mark.stress
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
 def test_energy_does_not_grow_in_200000_steps(bset, rng):
-    """The long form of the 20,000-step test above (run with -m stress)."""
+    """The longest form of the energy test above (run with -m stress)."""
     sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), cfl=LARGEST_CFL))
     _random_start(sim, rng)
     e0 = total(sim)
