@@ -38,7 +38,8 @@ from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
-                        _components_to_tensor, _copy_stiffness, _kernel_at, _scratch, relax_one)
+                        _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _scratch,
+                        _total, _zeros, relax_one)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -392,13 +393,15 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
     kernel = _kernel_at(kernel_at[0], kernel_at[1])
     n, ns = start.shape
     nq = q.shape[1]
-    floor = 1e-9 * np.abs(drive_stiff).max()
+    floor = 1e-9 * _abs_max(drive_stiff)
     nchunk = (n + SOURCE_CHUNK - 1) // SOURCE_CHUNK
-    counts = np.zeros(nchunk, dtype=np.int64)
+    counts = np.empty(nchunk, dtype=np.int64)
+    # no array expression in this function (pointwise._abs_max): only the prange
     for c in prange(nchunk):
+        counts[c] = 0
         w = _scratch(ns, nq)
         sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
-        y, y0, drive, zero = np.empty(ns + nq), np.empty(ns + nq), np.empty(ns), np.zeros(ns)
+        y, y0, drive, zero = np.empty(ns + nq), np.empty(ns + nq), np.empty(ns), _zeros(ns)
         stiff = np.empty((ns, ns))
         for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
             status[i] = OK
@@ -432,7 +435,7 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
                 out[i, col + a] = y[a]
             for a in range(nq):
                 q[i, a] = y[ns + a]
-    return counts.sum()
+    return _total(counts)
 
 
 _SOURCE_SIG = types.int64(_i, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,

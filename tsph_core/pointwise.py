@@ -407,6 +407,40 @@ def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_l
 
 
 @numba.njit(cache=True)
+def _abs_max(a):
+    """``np.abs(a).max()`` of a matrix, as a loop.  The threaded loops
+    (:func:`relax`, :func:`tsph_core.fused.source_in_step`) call this and
+    :func:`_zeros` and :func:`_total` instead of writing the array
+    expressions: under ``parallel=True`` numba makes each array expression
+    a parallel loop of its own, a gufunc to compile, about 3 s of the 16 s
+    that source_in_step took to compile on an empty cache (13.0 s without
+    them, measured in one process each on this machine)."""
+    m = 0.0
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            m = max(m, abs(a[i, j]))
+    return m
+
+
+@numba.njit(cache=True)
+def _zeros(n):
+    """``np.zeros(n)`` outside a parallel loop (:func:`_abs_max`)."""
+    z = np.empty(n)
+    for i in range(n):
+        z[i] = 0.0
+    return z
+
+
+@numba.njit(cache=True)
+def _total(counts):
+    """``counts.sum()`` outside a parallel loop (:func:`_abs_max`)."""
+    t = 0
+    for c in range(counts.size):
+        t += counts[c]
+    return t
+
+
+@numba.njit(cache=True)
 def _scratch(ns, nq):
     k = ns + nq
     return (np.empty(4), np.empty(nq), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq)),
@@ -443,11 +477,13 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
     kernel = _kernel_at(kernel_at[0], kernel_at[1])
     n, ns = stress.shape
     nq = state.shape[1]
-    floor = 1e-9 * np.abs(stiffs[0]).max()
+    floor = 1e-9 * _abs_max(stiffs[0])
     nchunk = (n + CHUNK - 1) // CHUNK
-    counts = np.zeros(nchunk, dtype=np.int64)
-    frozen = np.zeros(ns)
+    counts = np.empty(nchunk, dtype=np.int64)
+    frozen = _zeros(ns)
+    # no array expression in this function (see _abs_max): only the prange
     for c in prange(nchunk):
+        counts[c] = 0
         w = _scratch(ns, nq)
         sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y = np.empty(ns + nq)
@@ -487,7 +523,7 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
                     d -= compliance[a, b] * (y[b] - old[b])
                 acc += 0.5 * (old[a] + y[a]) * d
             work[i] = volume[i] * acc
-    return counts.sum()
+    return _total(counts)
 
 
 @typed_on_first_call(_PATH_SIG)
