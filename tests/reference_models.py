@@ -60,12 +60,33 @@ def plane_strain_tensor(sig):
     return t
 
 
+#: solutions already computed in this process, by their arguments: several
+#: tests compare against the same path (test_coupling's time-step study asks
+#: for one path six times, 1.25 s each)
+_SOLVED: dict = {}
+
+
+def _frozen(x):
+    return tuple(np.atleast_1d(np.asarray(x, dtype=float)).tolist())
+
+
 def reference(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strain=False,
               uniaxial_strain=False):
     """Radau on the stress ODE.  In plane strain (stress (xx, yy, xy, zz),
     strain rate (eps_xx, eps_yy, gamma_xy) with eps_zz = 0) the rate is the
     isotropic law on full tensors, sigma_dot = lambda tr(e) I + 2 mu e with
-    e = eps_dot - eps_dot_vp, not a component matrix."""
+    e = eps_dot - eps_dot_vp, not a component matrix.  Returns copies of a
+    solution computed once per process for the same arguments."""
+    key = (flow, tuple(sorted(prm.items())), _frozen(strain_rate), float(t_end),
+           _frozen(stress0), _frozen(state0), _frozen(times), plane_strain, uniaxial_strain)
+    if key not in _SOLVED:
+        _SOLVED[key] = _solve(flow, prm, strain_rate, t_end, stress0, state0, times,
+                              plane_strain, uniaxial_strain)
+    return tuple(a.copy() for a in _SOLVED[key])
+
+
+def _solve(flow, prm, strain_rate, t_end, stress0, state0, times, plane_strain,
+           uniaxial_strain):
     rate = np.atleast_1d(np.asarray(strain_rate, float))
     n = rate.size
     D = elastic(prm, n)
