@@ -307,7 +307,7 @@ def _jacobian_agrees(cls, prm, stress, state, fail):
     rows = np.ascontiguousarray(stress, dtype=float)
     for i in range(stress.shape[0]):
         sig4 = np.zeros(4)
-        _components_to_tensor(rows, i, 0, rows.shape[1], sig4)
+        _components_to_tensor(rows, i, np.int64(0), rows.shape[1], sig4)
         q = np.ascontiguousarray(state[i], dtype=float)
         try:
             if not cls.kernel(packed, sig4, q, ep, qd, jac, True):

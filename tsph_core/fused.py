@@ -413,7 +413,7 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
                 qv[a] = q[i, a]
             _components_to_tensor(out, i, col, ns, sig4)
             if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
-                _components_to_tensor(start, i, 0, ns, sig4)
+                _components_to_tensor(start, i, np.int64(0), ns, sig4)
                 if not kernel(prm, sig4, qv, ep4, qd, jac4, False):
                     continue  # below yield at both ends: the elastic update stands
             # the drive D' eps_dot with the particle's own (held-stress) stiffness:

@@ -259,7 +259,7 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
                 for j in range(ns):
                     d = _rate_of_column(ns, j, jac4, b)
                     if both:
-                        d += _rate_of_column(ns, j, jac4, 2)
+                        d += _rate_of_column(ns, j, jac4, np.int64(2))
                     acc += stiff[i, j] * d
                 jac[i, col] = -acc
             for k in range(nq):
@@ -344,7 +344,7 @@ def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_l
             return TOO_MANY_STEPS, steps
         if not fresh:
             active = _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac,
-                          True)
+                          np.bool_(True))
             if not active and steps == 0 and not driven:
                 return OK, 0
             fresh = True
@@ -370,13 +370,15 @@ def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_l
         _solve(m, piv, u1)
         for i in range(k):
             ys[i] = y[i] + A21 * u1[i]
-        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4,
+             np.bool_(False))
         for i in range(k):
             u2[i] = fs[i] + C21 / h * u1[i]
         _solve(m, piv, u2)
         for i in range(k):
             ys[i] = y[i] + A31 * u1[i] + A32 * u2[i]
-        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4, False)
+        _rhs(kernel, prm, stiff, drive, ys, ns, nq, sig4, qv, ep4, qd, jac4, fs, jac4,
+             np.bool_(False))
         for i in range(k):
             u3[i] = fs[i] + (C31 * u1[i] + C32 * u2[i]) / h
         _solve(m, piv, u3)
@@ -492,7 +494,7 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             # the yield check alone first: most particles are elastic, and
             # this costs a fifth of a call of relax_one that takes no step
-            _components_to_tensor(stress, i, 0, ns, sig4)
+            _components_to_tensor(stress, i, np.int64(0), ns, sig4)
             for a in range(nq):
                 qv[a] = state[i, a]
             status[i] = OK
@@ -549,12 +551,14 @@ def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_ste
     substeps[0] = 0
     for k in range(1, out.shape[0]):
         tau = dt
-        if not _rhs(kernel, prm, stiff, zero, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, False):
+        if not _rhs(kernel, prm, stiff, zero, y, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac,
+                    np.bool_(False)):
             for j in range(ns):
                 ys[j] = y[j] + dt * drive[j]
             for j in range(nq):
                 ys[ns + j] = y[ns + j]
-            if _rhs(kernel, prm, stiff, zero, ys, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac, False):
+            if _rhs(kernel, prm, stiff, zero, ys, ns, nq, sig4, qv, ep4, qd, jac4, f0, jac,
+                    np.bool_(False)):
                 # the interval crosses the yield surface: go elastically to the
                 # crossing (bisection on the elastic path), so that the kink of
                 # <F - F0> falls on a step boundary
@@ -564,7 +568,7 @@ def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_ste
                     for j in range(ns):
                         ys[j] = y[j] + mid * dt * drive[j]
                     if _rhs(kernel, prm, stiff, zero, ys, ns, nq, sig4, qv, ep4, qd, jac4, f0,
-                            jac, False):
+                            jac, np.bool_(False)):
                         hi = mid
                     else:
                         lo = mid
@@ -590,7 +594,7 @@ def evaluate(kernel, prm, stress, state):
     qrate = np.zeros((n, nq))
     sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
     for i in range(n):
-        _components_to_tensor(stress, i, 0, ns, sig4)
+        _components_to_tensor(stress, i, np.int64(0), ns, sig4)
         kernel(prm, sig4, state[i], ep4, qd, jac4, False)
         for j in range(ns):
             ep[i, j] = _rate_of(ns, j, ep4)
@@ -607,7 +611,7 @@ def evaluate_active(kernel, prm, stress, state):
     out = np.zeros(n, dtype=np.bool_)
     sig4, ep4, qd, jac4 = np.empty(4), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq))
     for i in range(n):
-        _components_to_tensor(stress, i, 0, ns, sig4)
+        _components_to_tensor(stress, i, np.int64(0), ns, sig4)
         out[i] = kernel(prm, sig4, state[i], ep4, qd, jac4, False)
     return out
 
