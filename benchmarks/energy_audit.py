@@ -126,10 +126,11 @@ def audit(coupling, overrides, pull):
             rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
             u, uh, g2, a, b, d, sv, rate_v = ig._bufs
             fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, 1.0 / ig.density, dt,
-                            velocity, stress, u, uh, sv, rate_v)
+                            velocity, stress, uh, sv, rate_v)
             fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure,
                             ig._slots_half.values(t + 0.5 * dt), uh, g2)
-            fused.advance(ig.elastic, 1.0 / ig.density, dt, g2, u, ig.strain_rate)
+            fused.advance(ig.elastic, 1.0 / ig.density, dt, g2, velocity, stress, u,
+                          ig.strain_rate)
             audited_finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *ig._impose,
                            ig._slots_end.values(t + dt), dt, ig.numerics.filter_eps, velocity,
                            stress, displacement, strain, ig.strain_rate, u, a, b, d,

@@ -62,7 +62,7 @@ def phases(sim):
     rho = 1.0 / ig.density
     return {
         "half_step": lambda: fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt,
-                                             r.velocity, r.stress, u, uh, sv, rate_v),
+                                             r.velocity, r.stress, uh, sv, rate_v),
         "gradients": lambda: fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, f_half, uh, g2),
         "roundtrip": lambda: fused._roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b),
         # the step itself flushes nothing here: the random fields are all normal

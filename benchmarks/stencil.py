@@ -186,7 +186,7 @@ def main():
 
         def csr_step():
             fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt, r.velocity,
-                            r.stress, u, uh, sv, rate_v)
+                            r.stress, uh, sv, rate_v)
 
         def st_step():
             half_step_stencil(rv_ptr, rv_idx, rv_w, rv_g, *trv[:3], trv[3], trv[4],

@@ -72,9 +72,10 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
     rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
     u, uh, g2, a, b, d, sv, rate_v = ig._bufs
     fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, sim.elastic, 1.0 / sim.density, dt,
-                    r.velocity, r.stress, u, uh, sv, rate_v)
+                    r.velocity, r.stress, uh, sv, rate_v)
     fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, ig._slots_half.values(0.5 * dt), uh, g2)
-    fused.advance(sim.elastic, 1.0 / sim.density, dt, g2, u, ig.strain_rate)
+    fused.advance(sim.elastic, 1.0 / sim.density, dt, g2, r.velocity, r.stress, u,
+                  ig.strain_rate)
     v_scheme = (u - integrator.fourth_order_filter(sc, u.copy(), eps))[:, :dim]
     channels = np.zeros(2)
     fused.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *ig._impose,

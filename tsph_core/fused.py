@@ -94,47 +94,48 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     The phases are the functions below, which the taylor coupling
     (:meth:`CompiledIntegrator._taylor`) interleaves with the source.
     """
-    half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v)
+    half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
     gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
               uh, g2)
-    advance(D, inv_rho, dt, g2, u, strain_rate)
+    advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate)
     finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
            volume, 1.0 / inv_rho, C, channels, per)
 
 
 @numba.njit(parallel=True, cache=True)
-def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv, rate_v):
+def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v):
     """Step 1, real (t^n) -> virtual (t^{n+1/2}): ``uh`` as in :func:`elastic_step`,
-    with ``u = (velocity, stress)`` copied in, and the interpolated stress
-    ``sv = N_rv s`` and the strain rate ``rate_v = eps(G_rv v)`` kept for
-    the source of the taylor coupling."""
-    nr, dim = velocity.shape
+    and the interpolated stress ``sv = N_rv s`` and the strain rate ``rate_v
+    = eps(G_rv v)`` kept for the source of the taylor coupling.  One parallel
+    loop: each costs about 1 s to compile (docs/benchmarks.md,
+    "Compilation"), and the copy of the fields into ``u`` that had a loop of
+    its own here is made in :func:`advance`."""
+    dim = velocity.shape[1]
     ns = stress.shape[1]
-    nc = dim + ns
     nv = rv_ptr.size - 1
-    for i in prange(nr):
-        for c in range(dim):
-            u[i, c] = velocity[i, c]
-        for c in range(ns):
-            u[i, dim + c] = stress[i, c]
     # one component at a time, with scalar accumulators over the neighbours:
     # 1.4-1.9 times faster than accumulating every component into scratch
     # arrays in one pass, and the same sums in the same order (bit-identical).
     # (The interpolation of _interpolate_into is faster in one pass.)
     for j in prange(nv):
         lo, hi = rv_ptr[j], rv_ptr[j + 1]
-        for c in range(nc):
+        for c in range(dim):
             acc = 0.0
             for k in range(lo, hi):
-                acc += rv_w[k] * u[rv_idx[k], c]
+                acc += rv_w[k] * velocity[rv_idx[k], c]
             uh[j, c] = acc
+        for c in range(ns):
+            acc = 0.0
+            for k in range(lo, hi):
+                acc += rv_w[k] * stress[rv_idx[k], c]
+            uh[j, dim + c] = acc
         if dim == 1:
             gv = 0.0
             gs = 0.0
             for k in range(lo, hi):
-                gv += u[rv_idx[k], 0] * rv_g[k, 0]
-                gs += u[rv_idx[k], 1] * rv_g[k, 0]
+                gv += velocity[rv_idx[k], 0] * rv_g[k, 0]
+                gs += stress[rv_idx[k], 0] * rv_g[k, 0]
             uh[j, 0] += 0.5 * dt * inv_rho * gs
             rate_v[j, 0] = gv
             if ns == 2:  # the lateral strain of uniaxial strain
@@ -145,14 +146,14 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, u
                 src = rv_idx[k]
                 gx = rv_g[k, 0]
                 gy = rv_g[k, 1]
-                vxx += u[src, 0] * gx
-                vxy += u[src, 0] * gy
-                vyx += u[src, 1] * gx
-                vyy += u[src, 1] * gy
-                sxx_x += u[src, 2] * gx
-                syy_y += u[src, 3] * gy
-                sxy_x += u[src, 4] * gx
-                sxy_y += u[src, 4] * gy
+                vxx += velocity[src, 0] * gx
+                vxy += velocity[src, 0] * gy
+                vyx += velocity[src, 1] * gx
+                vyy += velocity[src, 1] * gy
+                sxx_x += stress[src, 0] * gx
+                syy_y += stress[src, 1] * gy
+                sxy_x += stress[src, 2] * gx
+                sxy_y += stress[src, 2] * gy
             uh[j, 0] += 0.5 * dt * inv_rho * (sxx_x + sxy_y)
             uh[j, 1] += 0.5 * dt * inv_rho * (sxy_x + syy_y)
             rate_v[j, 0] = vxx
@@ -172,7 +173,9 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, u
 def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
               uh, g2):
     """Step-2 gradients at the real particles from the virtual data, with the
-    boundary closure (each (row, component) entry is written once)."""
+    boundary closure (each (row, component) entry is written once; a serial
+    loop, a few hundred entries, so that this function has one parallel loop
+    to compile)."""
     nr, nc, dim = g2.shape
     for i in prange(nr):
         lo, hi = vr_ptr[i], vr_ptr[i + 1]
@@ -190,7 +193,7 @@ def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl
                     gy += f * vr_g[k, 1]
                 g2[i, c, 0] = gx
                 g2[i, c, 1] = gy
-    for q in prange(cl_row.size):
+    for q in range(cl_row.size):
         i, c = cl_row[q], cl_comp[q]
         for e in range(dim):
             g2[i, c, e] = 0.0
@@ -202,25 +205,26 @@ def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl
 
 
 @numba.njit(parallel=True, cache=True)
-def advance(D, inv_rho, dt, g2, u, strain_rate):
-    """Step 2's update of ``u`` (velocity and elastic stress) from the gradients."""
+def advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate):
+    """Step 2's update from the gradients: ``u = (velocity, stress)`` plus the
+    increments of velocity and elastic stress."""
     nr, nc, dim = g2.shape
     ns = nc - dim
     for i in prange(nr):
         if dim == 1:
             strain_rate[i, 0] = g2[i, 0, 0]
-            u[i, 0] += dt * inv_rho * g2[i, 1, 0]
+            u[i, 0] = velocity[i, 0] + dt * inv_rho * g2[i, 1, 0]
         else:
             strain_rate[i, 0] = g2[i, 0, 0]
             strain_rate[i, 1] = g2[i, 1, 1]
             strain_rate[i, 2] = g2[i, 0, 1] + g2[i, 1, 0]
-            u[i, 0] += dt * inv_rho * (g2[i, 2, 0] + g2[i, 4, 1])
-            u[i, 1] += dt * inv_rho * (g2[i, 4, 0] + g2[i, 3, 1])
+            u[i, 0] = velocity[i, 0] + dt * inv_rho * (g2[i, 2, 0] + g2[i, 4, 1])
+            u[i, 1] = velocity[i, 1] + dt * inv_rho * (g2[i, 4, 0] + g2[i, 3, 1])
         for c in range(ns):
             acc = 0.0
             for e in range(ns):
                 acc += D[c, e] * strain_rate[i, e]
-            u[i, dim + c] += dt * acc
+            u[i, dim + c] = stress[i, c] + dt * acc
 
 
 @numba.njit(parallel=True, cache=True)
@@ -845,8 +849,7 @@ class CompiledIntegrator:
         ph = self.phases
         if self._loaded:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
-        ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, u, uh, sv,
-                     rate_v)
+        ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
         integrate = _compiled_source()
         q_half = self._q_half
         ph._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
@@ -861,7 +864,7 @@ class CompiledIntegrator:
             self._raise_failed(self._vstatus, np.array([heaviest]))
         ph.gradients(vr_ptr, vr_idx, vr_g, *self._closure,
                      self._slots_half.values(t + 0.5 * dt), uh, g2)
-        ph.advance(D, inv_rho, dt, g2, u, self.strain_rate)
+        ph.advance(D, inv_rho, dt, g2, velocity, stress, u, self.strain_rate)
         n = integrate(kernel, self._prm, self._stiffs, self._stiff_id, D, self.compliance,
                    self.scene.real.volume, stress, state, self.strain_rate, dt, pointwise.RTOL,
                    u, self.dim, self._work, self._status)
