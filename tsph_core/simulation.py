@@ -442,11 +442,11 @@ class Simulation:
             rec = Recorder(partial, self, probes, [p.name for p in out.probes])
             if restart is not None:
                 rec.copy_records(restart, self.time)
-            self._record(rec, probes is not None, callback, resumed=restart is not None)
+            self._advance_recording(rec, probes is not None, callback, resumed=restart is not None)
             os.replace(partial, path)
         return path
 
-    def _record(self, rec, probes, callback, resumed=False) -> None:
+    def _advance_recording(self, rec, probes, callback, resumed=False) -> None:
         out = self.case.output
         field_every = out.field_interval or self.case.time.end / 10
         probe_every = out.probe_interval or 0.0
