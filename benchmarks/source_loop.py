@@ -8,8 +8,9 @@ virtual particles after step 1 and the real ones in step 2) at steps 100
 fresh copies, best of 15.  With checkout paths as arguments, each is run in
 its own process, in turn, twice, so that a change can be measured against
 the code before it on the same noisy machine (``git worktree add``); every
-checkout must give the same fields, unless ``--different`` (a change of
-the integration itself), when the table also gives how far apart they are.
+checkout must give the same fields at step 1,600, bit for bit (a digest of
+the stress, velocity and state), unless ``--different`` (a change of the
+integration itself), when the table also gives how far apart they are.
 
     python benchmarks/source_loop.py [--different] [CHECKOUT ...]
 
@@ -19,6 +20,7 @@ checkout and round once compiled (an empty compile cache adds 30 s).
 from __future__ import annotations
 
 import datetime
+import hashlib
 import json
 import os
 import platform
@@ -64,8 +66,10 @@ def measure(tree: str) -> dict:
             best = min(best, time.perf_counter() - t)
         rows.append(dict(step=STEPS[k // 2], particles=["virtual", "real"][k % 2],
                          integrated=int(n), us=1e6 * best))
+    fields = (sim.real.stress, sim.real.velocity, sim.real.state)
     return dict(tree=tree, rows=rows, total_ms=sum(r["us"] for r in rows) / 1e3,
-                checksum=float(np.abs(sim.real.stress).sum()))
+                checksum=float(np.abs(sim.real.stress).sum()),
+                digest=hashlib.sha256(b"".join(f.tobytes() for f in fields)).hexdigest())
 
 
 def main():
@@ -81,9 +85,11 @@ def main():
             done = subprocess.run([sys.executable, __file__, "--one", t], capture_output=True,
                                   text=True, check=True, cwd=t)
             runs[t].append(json.loads(done.stdout.splitlines()[-1]))
-    checks = {r["checksum"] for t in trees for r in runs[t]}
-    if len(checks) != 1 and not different:
-        raise SystemExit(f"the checkouts give different fields: {sorted(checks)} "
+    # every bit of the stress, velocity and state at step 1,600: a sum can
+    # hide differences in the last bits
+    digests = {r["digest"] for t in trees for r in runs[t]}
+    if len(digests) != 1 and not different:
+        raise SystemExit("the checkouts give different fields at step 1,600 "
                          "(--different to compare anyway)")
     first = runs[trees[0]][0]["rows"]
     lines = ["step  particles  integrated  " + "  ".join(f"{Path(t).name:>16}" for t in trees)]
@@ -96,6 +102,9 @@ def main():
     sums = [runs[t][0]["checksum"] for t in trees]
     lines.append("sum |stress| at step 1,600, relative to the first: "
                  + "  ".join(f"{c / sums[0] - 1:+.2e}" for c in sums))
+    lines.append("fields at step 1,600 bit for bit those of the first: "
+                 + "  ".join("yes" if runs[t][0]["digest"] == runs[trees[0]][0]["digest"]
+                             else "no" for t in trees))
     if len(trees) > 1:
         lines.append("ratio to the first" + " " * 12
                      + "  ".join(f"{totals[0] / x:>16.2f}" for x in totals))
