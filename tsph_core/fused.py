@@ -39,7 +39,7 @@ from .boundary import is_free
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
                         _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _scratch,
-                        _total, _zeros, relax_one)
+                        _total, _zeros, relax_one, spread_stride)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -400,14 +400,16 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
     floor = 1e-9 * _abs_max(drive_stiff)
     nchunk = (n + SOURCE_CHUNK - 1) // SOURCE_CHUNK
     counts = np.empty(nchunk, dtype=np.int64)
+    stride = spread_stride(nchunk)  # the bands' particles shared among the threads
     # no array expression in this function (pointwise._abs_max): only the prange
     for c in prange(nchunk):
         counts[c] = 0
+        first = (c * stride) % nchunk * SOURCE_CHUNK
         w = _scratch(ns, nq)
         sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y, y0, drive, zero = np.empty(ns + nq), np.empty(ns + nq), np.empty(ns), _zeros(ns)
         stiff = np.empty((ns, ns))
-        for i in range(c * SOURCE_CHUNK, min(n, (c + 1) * SOURCE_CHUNK)):
+        for i in range(first, min(n, first + SOURCE_CHUNK)):
             status[i] = OK
             work[i] = 0.0
             # the yield check at both ends of the elastic path, here and not in

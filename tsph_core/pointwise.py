@@ -443,6 +443,30 @@ def _total(counts):
 
 
 @numba.njit(cache=True)
+def spread_stride(nchunk):
+    """A stride coprime with ``nchunk``, near ``0.618 nchunk``: iteration
+    ``c`` of a parallel loop over chunks takes chunk ``(c * stride) %
+    nchunk``, so that every chunk is visited once and any run of consecutive
+    iterations (one thread's share under numba's static division of a
+    prange) is spread over the whole index range.  The particles that yield
+    lie in bands, which fill a few contiguous index ranges: at step 1,600 of
+    the main job, 1,734 of the 1,900 ROS3P steps of the virtual particles'
+    source fell in the second half of their range, so that the second of two
+    threads did nine tenths of the work (docs/benchmarks.md, "The source
+    loop")."""
+    if nchunk < 3:
+        return 1
+    s = max(1, int(0.618034 * nchunk))
+    while True:
+        a, b = s, nchunk
+        while b:
+            a, b = b, a % b
+        if a == 1:
+            return s
+        s += 1
+
+
+@numba.njit(cache=True)
 def _scratch(ns, nq):
     k = ns + nq
     return (np.empty(4), np.empty(nq), np.empty(4), np.empty(nq), np.empty((4 + nq, 4 + nq)),
@@ -483,15 +507,17 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
     nchunk = (n + CHUNK - 1) // CHUNK
     counts = np.empty(nchunk, dtype=np.int64)
     frozen = _zeros(ns)
+    stride = spread_stride(nchunk)  # the bands' particles shared among the threads
     # no array expression in this function (see _abs_max): only the prange
     for c in prange(nchunk):
         counts[c] = 0
+        first = (c * stride) % nchunk * CHUNK
         w = _scratch(ns, nq)
         sig4, qv, ep4, qd, jac4 = w[0], w[1], w[2], w[3], w[4]
         y = np.empty(ns + nq)
         old = np.empty(ns)
         stiff = np.empty((ns, ns))
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        for i in range(first, min(n, first + CHUNK)):
             # the yield check alone first: most particles are elastic, and
             # this costs a fifth of a call of relax_one that takes no step
             _components_to_tensor(stress, i, np.int64(0), ns, sig4)
