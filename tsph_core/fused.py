@@ -352,7 +352,7 @@ def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     return OK
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, _nrt=False)
 def _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive):
     """Load particle i for :func:`driven`: ``y = (start[i], q[i])``, ``stiff =
     stiffs[stiff_id[i]]`` and ``drive = stiff rate[i]``, element by element

@@ -36,6 +36,17 @@ compiled").
 A particle whose integration fails (non-finite rates, or more than
 ``MAX_STEPS`` steps) is reported through ``status``; the caller turns it
 into :class:`tsph_core.source.SourceIntegrationError` (exit status 3).
+
+**No reference counting in the per-particle code.**  The helpers that a
+particle's integration calls (:func:`relax_one` down to :func:`_lu`), and
+the shipped models' kernels, are compiled with ``_nrt=False``, numba's
+option for code without its runtime: they allocate nothing and work on
+arrays that the caller owns, and numba would otherwise increment and
+decrement an atomic reference count for array arguments and views at
+every call.  It gave 1.26 times on the main job's source calls
+(benchmarks/source_loop.py; the fields bit for bit the same).  A function
+compiled so must not allocate an array; numba refuses to compile one that
+does.
 """
 from __future__ import annotations
 
@@ -159,7 +170,7 @@ def failure(code: int, max_steps: int, interval: str = "interval") -> str:
     return f"needed more than {max_steps} ROS3P steps in one {interval}"
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _components_to_tensor(rows, i, col, ns, sig4):
     """The ``ns`` stress components ``rows[i, col:col + ns]`` -> (xx, yy, zz,
     xy): 1D (s, 0, 0, 0); uniaxial strain (xx, l) -> (xx, l, l, 0); plane
@@ -177,7 +188,7 @@ def _components_to_tensor(rows, i, col, ns, sig4):
         sig4[2] = rows[i, col + 3]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _copy_stiffness(stiffs, k, stiff):
     """``stiff[:] = stiffs[k]``, element by element, into the particle's
     scratch."""
@@ -186,7 +197,7 @@ def _copy_stiffness(stiffs, k, stiff):
             stiff[a, b] = stiffs[k, a, b]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _plane(ns, j):
     """Tensor component (of xx, yy, zz, xy) of component j of a stress array
     of ns components, and the engineering factor of its strain."""
@@ -199,7 +210,7 @@ def _plane(ns, j):
     return j, 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _rate_of(ns, j, r4):
     """Engineering component j (of a stress array of ns components) of the
     tensor rate ``r4`` (xx, yy, zz, xy): uniaxial strain's lateral component
@@ -210,7 +221,7 @@ def _rate_of(ns, j, r4):
     return w * r4[c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _rate_of_column(ns, j, jac4, b):
     """:func:`_rate_of` applied to column ``b`` of the kernel's Jacobian: the
     derivative of engineering component j of eps_vp with respect to the
@@ -221,7 +232,7 @@ def _rate_of_column(ns, j, jac4, b):
     return w * jac4[c, b]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, want_jac):
     """f = (drive - D' eps_vp, q_dot) at y = (sigma, q) and, with want_jac, its Jacobian.
 
@@ -233,7 +244,8 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     (e_xx, e_yy, 2 e_xy, e_zz); uniaxial stress: sigma = (xx, 0, 0, 0),
     eps_eng = e_xx; uniaxial strain: sigma = (xx, l, l, 0) from (xx, l),
     eps_eng = (e_xx, e_yy + e_zz)."""
-    sig4[:] = 0.0
+    for a in range(4):
+        sig4[a] = 0.0
     for a in range(ns):
         sig4[_plane(ns, a)[0]] = y[a]
     if ns == 2:
@@ -267,7 +279,7 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     return active
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _lu(a, piv):
     """In-place LU with partial pivoting of a small square matrix; False if singular."""
     n = a.shape[0]
@@ -289,7 +301,7 @@ def _lu(a, piv):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _solve(a, piv, b):
     """Solve in place with the factors of :func:`_lu`."""
     n = a.shape[0]
@@ -305,7 +317,7 @@ def _solve(a, piv, b):
         b[k] /= a[k, k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit,
               max_steps):
     """ROS3P over tau for one particle, in place on y; returns (status, steps).

@@ -23,7 +23,7 @@ def _pack(parameters) -> np.ndarray:
                      p.p_min_ratio])
 
 
-@numba.njit(KERNEL_SIGNATURE, cache=True)
+@numba.njit(KERNEL_SIGNATURE, cache=True, _nrt=False)
 def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     r"""Pointwise Perzyna modified Cam-Clay (the formulas of :class:`PerzynaCamClay`).
 
@@ -52,11 +52,14 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     peff = pmr * pc if cut else p
     ratio = 1.5 * ss / (m2 * peff * peff)
     f = peff * (1.0 + ratio)
-    ep[:] = 0.0
+    for c in range(4):
+        ep[c] = 0.0
     qd[0] = 0.0
     qd[1] = 0.0
     if want_jac:
-        jac[:, :] = 0.0
+        for r in range(jac.shape[0]):
+            for c in range(jac.shape[1]):
+                jac[r, c] = 0.0
     if not f > pc:
         return False
     x = f / pc - 1.0

@@ -22,7 +22,7 @@ def _pack(parameters) -> np.ndarray:
     return np.array([p.gamma, p.N, p.sigma_y0, p.H, p.sigma_y_min])
 
 
-@numba.njit(KERNEL_SIGNATURE, cache=True)
+@numba.njit(KERNEL_SIGNATURE, cache=True, _nrt=False)
 def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     r"""Pointwise Perzyna von Mises (the formulas of :class:`PerzynaVonMises`).
 
@@ -39,10 +39,13 @@ def _kernel(prm, sig, q, ep, qd, jac, want_jac):
     hardening = f0 > symin
     if not hardening:
         f0 = symin
-    ep[:] = 0.0
+    for c in range(4):
+        ep[c] = 0.0
     qd[0] = 0.0
     if want_jac:
-        jac[:, :] = 0.0
+        for r in range(jac.shape[0]):
+            for c in range(jac.shape[1]):
+                jac[r, c] = 0.0
     if not qq > f0:
         return False
     r = (qq - f0) / f0
