@@ -175,6 +175,32 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
         np.testing.assert_array_equal(np.concatenate([stress[0], state[0]]), y)
 
 
+@numba.njit(cache=True)
+def _lu_solve(a, b):
+    piv = np.empty(a.shape[0], dtype=np.int64)
+    if not pointwise._lu(a, piv):
+        return False
+    pointwise._solve(a, piv, b)
+    return True
+
+
+def test_the_rosenbrock_lu_solves_and_refuses_singular_matrices():
+    """pointwise._lu / _solve (the ROS3P stage solves) against numpy.linalg.solve,
+    on matrices that need row swaps, and False for a zero or a NaN pivot."""
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 5, 6):
+        for _ in range(20):
+            a = rng.normal(size=(n, n))
+            a[0, 0] = 1e-3 * a[0, 0]  # the first pivot must come from another row
+            b = rng.normal(size=n)
+            x = b.copy()
+            assert _lu_solve(a.copy(), x)
+            np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)
+    singular = np.array([[1.0, 2.0], [2.0, 4.0]])
+    assert not _lu_solve(singular, np.ones(2))
+    assert not _lu_solve(np.array([[np.nan, 1.0], [1.0, 1.0]]), np.ones(2))
+
+
 def _run(path, backend, end=None, threads=None, coupling="split", **edit):
     case = tsph.load_case(path)
     case.numerics.backend = backend

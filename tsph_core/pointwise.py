@@ -281,40 +281,58 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
 
 @numba.njit(cache=True, _nrt=False)
 def _lu(a, piv):
-    """In-place LU with partial pivoting of a small square matrix; False if singular."""
+    """In-place LU with partial pivoting of a small square matrix, rows
+    swapped whole (so that ``P A = L U``), the diagonal of U stored as its
+    reciprocal so that :func:`_solve` multiplies where it would divide (the
+    three ROS3P stages would make 15 divisions, each some 20 cycles and in
+    the dependency chain); False if a pivot is zero or not finite."""
     n = a.shape[0]
     for k in range(n):
         p = k
+        big = abs(a[k, k])
         for i in range(k + 1, n):
-            if abs(a[i, k]) > abs(a[p, k]):
-                p = i
+            v = abs(a[i, k])
+            if v > big:
+                big, p = v, i
         piv[k] = p
-        if a[p, k] == 0.0 or not np.isfinite(a[p, k]):
+        if not (big > 0.0 and big < np.inf):  # NaN fails both
             return False
         if p != k:
             for j in range(n):
-                a[k, j], a[p, j] = a[p, j], a[k, j]
+                t = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = t
+        r = 1.0 / a[k, k]
+        a[k, k] = r
         for i in range(k + 1, n):
-            a[i, k] /= a[k, k]
+            f = a[i, k] * r
+            a[i, k] = f
             for j in range(k + 1, n):
-                a[i, j] -= a[i, k] * a[k, j]
+                a[i, j] -= f * a[k, j]
     return True
 
 
 @numba.njit(cache=True, _nrt=False)
 def _solve(a, piv, b):
-    """Solve in place with the factors of :func:`_lu`."""
+    """Solve ``A x = b`` in place with the factors of :func:`_lu`: the row
+    swaps in order, then the two triangular solves."""
     n = a.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
-            b[k], b[p] = b[p], b[k]
-        for i in range(k + 1, n):
-            b[i] -= a[i, k] * b[k]
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= a[i, j] * b[j]
+        b[i] = acc
     for k in range(n - 1, -1, -1):
+        acc = b[k]
         for j in range(k + 1, n):
-            b[k] -= a[k, j] * b[j]
-        b[k] /= a[k, k]
+            acc -= a[k, j] * b[j]
+        b[k] = acc * a[k, k]
 
 
 @numba.njit(cache=True, _nrt=False)
