@@ -175,7 +175,7 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
         np.testing.assert_array_equal(np.concatenate([stress[0], state[0]]), y)
 
 
-@numba.njit(cache=True)
+@numba.njit  # not cached: it links pointwise._lu, whose changes numba would not see
 def _lu_solve(a, b):
     piv = np.empty(a.shape[0], dtype=np.int64)
     if not pointwise._lu(a, piv):

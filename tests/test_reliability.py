@@ -369,3 +369,27 @@ def test_a_killed_run_leaves_the_good_result_and_no_lock_held(good_result, tmp_p
     assert _digest(out) == digest
     # the kill released the lock: the next run takes it
     assert main(["run", str(_bar_case(tmp_path)), "-o", str(out), "--quiet"]) == 0
+
+
+def test_a_change_of_the_linked_source_drops_the_compiled_cache(tmp_path):
+    """numba validates a cached function against its own file only; the
+    fused step links in pointwise.py's code, so a new digest of that file
+    must remove fused.py's cache files (and only those), and the same
+    digest must keep them."""
+    from tsph_core import fused
+
+    cached = [tmp_path / "fused.source_in_step-420.py311.nbi",
+              tmp_path / "fused.source_in_step-420.py311.1.nbc"]
+    other = tmp_path / "pointwise.relax_one-300.py311.nbi"
+    for f in cached + [other]:
+        f.write_bytes(b"x")
+    assert fused._drop_stale_cache(tmp_path, "a")  # no stamp yet: dropped
+    assert not any(f.exists() for f in cached) and other.exists()
+    for f in cached:
+        f.write_bytes(b"x")
+    assert not fused._drop_stale_cache(tmp_path, "a")  # the same code: kept
+    assert all(f.exists() for f in cached)
+    assert fused._drop_stale_cache(tmp_path, "b")  # pointwise.py changed
+    assert not any(f.exists() for f in cached) and other.exists()
+    # the running process keeps its digest where numba caches fused.py
+    assert (fused._cache_dir() / "fused.linked-sources").read_text() == fused._linked_digest()

@@ -28,7 +28,11 @@ copies of the same elastic phases (:func:`serial_phases`,
 """
 from __future__ import annotations
 
+import hashlib
+import os
 import types as _pytypes
+import warnings
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -54,6 +58,65 @@ _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
 # until this line was added, and ran with it, on the same cache (a fresh
 # cache, as in CI, does not show it).
 numba.get_num_threads()
+
+#: the modules whose compiled functions this module's compiled functions
+#: link into their own code (:func:`_drop_stale_cache`)
+LINKED_SOURCES = ("pointwise.py",)
+_STAMP = "fused.linked-sources"
+
+
+def _drop_stale_cache(cache_dir: Path, digest: str) -> bool:
+    """Delete this module's cached compiled functions if the code they link
+    in has changed since they were compiled; returns whether it did.
+
+    numba validates a cached function against its own source file alone
+    (its modification time and size) and the bytecode of its body.  But
+    :func:`source_in_step` and the relaxations link in the code of
+    :mod:`tsph_core.pointwise` (``relax_one``, ``_lu``, ...): after an
+    edit of pointwise.py, or an upgrade that changes it and not this
+    file, numba would go on loading the old compiled code from the cache,
+    silently.  (It did, on 2026-12-24: a change of ``_lu`` was measured and
+    its fields compared with the old ``_lu`` still inside the cached
+    ``source_in_step``.)  So the digest of :data:`LINKED_SOURCES` is kept
+    beside the cache, in ``cache_dir / "fused.linked-sources"``, and a
+    different digest removes ``fused.*.nbi`` and ``fused.*.nbc`` there,
+    which numba then recompiles (about 25 s).  A cache that cannot be
+    written is left as it is, with a warning."""
+    stamp = cache_dir / _STAMP
+    try:
+        if stamp.read_text() == digest:
+            return False
+    except OSError:
+        pass
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        for f in list(cache_dir.glob("fused.*.nbi")) + list(cache_dir.glob("fused.*.nbc")):
+            f.unlink(missing_ok=True)
+        tmp = cache_dir / f"{_STAMP}.{os.getpid()}"
+        tmp.write_text(digest)
+        os.replace(tmp, stamp)
+    except OSError as exc:
+        warnings.warn(f"tsph: cannot refresh the compiled-code cache in {cache_dir} ({exc}); "
+                      "after an upgrade it may hold stale code: set NUMBA_CACHE_DIR to a "
+                      "writable directory", RuntimeWarning, stacklevel=2)
+        return False
+    return True
+
+
+def _linked_digest() -> str:
+    here = Path(__file__).resolve().parent
+    return hashlib.sha256(b"".join((here / f).read_bytes() for f in LINKED_SOURCES)).hexdigest()
+
+
+def _cache_dir() -> Path:
+    """Where numba caches this module's compiled functions (it depends on
+    ``NUMBA_CACHE_DIR`` and on whether the package directory is writable)."""
+    from numba.core.caching import FunctionCache
+
+    return Path(FunctionCache(_linked_digest)._cache_path)
+
+
+_drop_stale_cache(_cache_dir(), _linked_digest())
 
 #: the stiffness cap ``lambda h`` of the driven source integration of the
 #: taylor coupling, as for the material point (tsph_core.point.STIFF_LIMIT):
