@@ -279,14 +279,13 @@ def _rhs(kernel, prm, stiff, drive, y, ns, nq, sig4, qv, ep4, qd, jac4, f, jac, 
     return active
 
 
-@numba.njit(cache=True, _nrt=False)
-def _lu(a, piv):
+@numba.njit(cache=True, _nrt=False, inline="always")
+def _lu_n(a, piv, n):
     """In-place LU with partial pivoting of a small square matrix, rows
     swapped whole (so that ``P A = L U``), the diagonal of U stored as its
-    reciprocal so that :func:`_solve` multiplies where it would divide (the
+    reciprocal so that :func:`_solve_n` multiplies where it would divide (the
     three ROS3P stages would make 15 divisions, each some 20 cycles and in
     the dependency chain); False if a pivot is zero or not finite."""
-    n = a.shape[0]
     for k in range(n):
         p = k
         big = abs(a[k, k])
@@ -312,11 +311,10 @@ def _lu(a, piv):
     return True
 
 
-@numba.njit(cache=True, _nrt=False)
-def _solve(a, piv, b):
-    """Solve ``A x = b`` in place with the factors of :func:`_lu`: the row
+@numba.njit(cache=True, _nrt=False, inline="always")
+def _solve_n(a, piv, b, n):
+    """Solve ``A x = b`` in place with the factors of :func:`_lu_n`: the row
     swaps in order, then the two triangular solves."""
-    n = a.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
@@ -333,6 +331,31 @@ def _solve(a, piv, b):
         for j in range(k + 1, n):
             acc -= a[k, j] * b[j]
         b[k] = acc * a[k, k]
+
+
+@numba.njit(cache=True, _nrt=False)
+def _lu(a, piv):
+    """:func:`_lu_n` for the matrix's size, the common sizes of the ROS3P
+    system as constants so that its loops unroll: 4 and 5, plane stress
+    with one or two state variables (von Mises, Cam-Clay)."""
+    n = a.shape[0]
+    if n == 5:
+        return _lu_n(a, piv, 5)
+    if n == 4:
+        return _lu_n(a, piv, 4)
+    return _lu_n(a, piv, n)
+
+
+@numba.njit(cache=True, _nrt=False)
+def _solve(a, piv, b):
+    """:func:`_solve_n` for the matrix's size (the constant sizes of :func:`_lu`)."""
+    n = a.shape[0]
+    if n == 5:
+        _solve_n(a, piv, b, 5)
+    elif n == 4:
+        _solve_n(a, piv, b, 4)
+    else:
+        _solve_n(a, piv, b, n)
 
 
 @numba.njit(cache=True, _nrt=False)
