@@ -180,7 +180,6 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, 
     # one component at a time, with scalar accumulators over the neighbours:
     # 1.4-1.9 times faster than accumulating every component into scratch
     # arrays in one pass, and the same sums in the same order (bit-identical).
-    # (The interpolation of _interpolate_into is faster in one pass.)
     for j in prange(nv):
         lo, hi = rv_ptr[j], rv_ptr[j + 1]
         for c in range(dim):
@@ -523,15 +522,55 @@ def _compiled_source():
 
 @numba.njit(parallel=True, cache=True)
 def _interpolate_into(ptr, idx, weights, f, out):
-    """out_i = sum_J N_iJ f_J over the CSR neighbours (operators.csr_interpolate, in place)."""
+    """out_i = sum_J N_iJ f_J over the CSR neighbours (operators.csr_interpolate, in place).
+
+    For the common widths (2: a 1D velocity and stress, or two state
+    variables; 5: plane stress; 6: plane strain) the sums are kept in
+    scalars over the neighbours.  Accumulating in ``out`` stores and reloads
+    every component at every neighbour, a chain through memory: the filter's
+    round trip on the main job's operators took 195 us against 79 us with
+    scalars, and the main job's loop 4.02 -> 3.75 s (docs/benchmarks.md,
+    "Phases of the elastic step").  Each sum starts at 0 and
+    adds the neighbours in order either way, so the values are the same to
+    the last bit."""
     nc = f.shape[1]
     for i in prange(ptr.size - 1):
-        for c in range(nc):
-            out[i, c] = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            w = weights[k]
+        lo, hi = ptr[i], ptr[i + 1]
+        if nc == 5 or nc == 6:
+            a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+            for k in range(lo, hi):
+                w = weights[k]
+                r = idx[k]
+                a0 += w * f[r, 0]
+                a1 += w * f[r, 1]
+                a2 += w * f[r, 2]
+                a3 += w * f[r, 3]
+                a4 += w * f[r, 4]
+                if nc == 6:
+                    a5 += w * f[r, 5]
+            out[i, 0] = a0
+            out[i, 1] = a1
+            out[i, 2] = a2
+            out[i, 3] = a3
+            out[i, 4] = a4
+            if nc == 6:
+                out[i, 5] = a5
+        elif nc == 2:
+            a0 = a1 = 0.0
+            for k in range(lo, hi):
+                w = weights[k]
+                r = idx[k]
+                a0 += w * f[r, 0]
+                a1 += w * f[r, 1]
+            out[i, 0] = a0
+            out[i, 1] = a1
+        else:
             for c in range(nc):
-                out[i, c] += w * f[idx[k], c]
+                out[i, c] = 0.0
+            for k in range(lo, hi):
+                w = weights[k]
+                for c in range(nc):
+                    out[i, c] += w * f[idx[k], c]
 
 
 @numba.njit(cache=True)
