@@ -47,7 +47,7 @@ def one(cap: float, rtol: float, out: str) -> None:
     case.time.end = 0.03
     sim = tsph.Simulation(case)
     sim.step(1)
-    source = fused._compiled_source()
+    source = fused._compiled_source(3, 2)  # soil_half: plane stress, two state variables
     spent = [0.0]
 
     def timed(*args):
@@ -56,7 +56,7 @@ def one(cap: float, rtol: float, out: str) -> None:
         spent[0] += time.perf_counter() - t
         return n
 
-    fused._COMPILED_SOURCE[0] = timed
+    fused._COMPILED_SOURCE[(3, 2)] = timed
     t = time.perf_counter()
     sim.advance()
     loop = time.perf_counter() - t

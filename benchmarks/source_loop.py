@@ -45,7 +45,12 @@ def measure(tree: str) -> dict:
     assert Path(tsph_core.__file__).resolve().is_relative_to(Path(tree).resolve())
     sim = tsph_core.Simulation(tsph_core.load_case(Path(tree) / "examples" / "soil_full.toml"))
     sim.step(1)
-    source = fused._compiled_source()
+    try:  # the main job's variant (plane stress, two state variables)
+        key = (3, 2)
+        source = fused._compiled_source(*key)
+    except TypeError:  # a checkout from before the variants
+        key = 0
+        source = fused._compiled_source()
     kept, calls = [], [0]
 
     def keep(*args):
@@ -54,7 +59,7 @@ def measure(tree: str) -> dict:
             kept.append([a.copy() if isinstance(a, np.ndarray) else a for a in args])
         return source(*args)
 
-    fused._COMPILED_SOURCE[0] = keep
+    fused._COMPILED_SOURCE[key] = keep
     sim.step(max(STEPS) - 1)
     rows = []
     for k, args in enumerate(kept):

@@ -175,6 +175,42 @@ def test_relaxation_matches_radau(name, prm, sigma, q, tau):
         np.testing.assert_array_equal(np.concatenate([stress[0], state[0]]), y)
 
 
+def test_the_plane_stress_source_variant_is_the_general_one_bit_for_bit():
+    """fused._compiled_source(3, 2), whose ROS3P has the sizes as constants,
+    against the general variant on random Cam-Clay particles, most of them
+    above yield, some held on a free side and some driven into the cut-off:
+    the same stresses, states, dissipation and status to the last bit."""
+    from tsph_core import fused
+    from tsph_core.integrator import held_stiffness
+
+    m = registry.load("perzyna_cam_clay")
+    p = m.Parameters(**CC)
+    D = elastic_matrix(p.E, p.nu, 2)
+    rng = np.random.default_rng(3)
+    n = 600
+    start, q0 = states("perzyna_cam_clay", n, 3, rng)
+    rate = rng.normal(0.0, 5.0, (n, 3))
+    stiffs = np.ascontiguousarray(np.stack([D, held_stiffness(D, np.array([True, False, True]))]))
+    stiff_id = rng.integers(0, 2, n).astype(np.int64)
+    tau = 3e-5
+    out0 = start + tau * rate @ D.T
+    results = []
+    general = fused._compiled_source()
+    for source in (general, fused._compiled_source(3, 2)):
+        out, q = out0.copy(), q0.copy()
+        work, status = np.zeros(n), np.zeros(n, dtype=np.int64)
+        count = source(pointwise.address(m.kernel), m.pack(p), stiffs, stiff_id, D,
+                       np.linalg.inv(D), np.ones(n), start, q, rate, tau, pointwise.RTOL, out, 0,
+                       work, status)
+        results.append((count, out, q, work, status))
+    assert fused._compiled_source(3, 2) is not general
+    assert results[0][0] > n // 2  # most particles are integrated
+    assert (results[0][4] == pointwise.OK).all()
+    assert results[0][0] == results[1][0]
+    for a, b in zip(results[0][1:], results[1][1:]):
+        np.testing.assert_array_equal(a, b)
+
+
 @numba.njit  # not cached: it links pointwise._lu, whose changes numba would not see
 def _lu_solve(a, b):
     piv = np.empty(a.shape[0], dtype=np.int64)

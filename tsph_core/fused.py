@@ -508,16 +508,44 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
 
 _SOURCE_SIG = types.int64(_i, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
                           types.float64, types.float64, _m, types.int64, _v, _i)
-_COMPILED_SOURCE = []
+#: the compiled variants of :func:`source_in_step`, by ``(ns, nq)`` or None
+_COMPILED_SOURCE: dict = {}
+#: stress components and state variables for which the per-particle ROS3P
+#: has a copy with those sizes as constants
+#: (:func:`tsph_core.pointwise.relax_one_plane_stress_2`)
+SPECIALISED = {(3, 2): ("plane_stress_2", pointwise.relax_one_plane_stress_2)}
 
 
-def _compiled_source():
+def _renamed(f, namespace, name):
+    """A copy of the Python function ``f`` named ``name`` whose globals are
+    ``namespace`` (its own cache entry on disk, as for :func:`serial_phases`)."""
+    copy = _pytypes.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
+    copy.__qualname__ = name
+    copy.__doc__ = f.__doc__
+    return copy
+
+
+def _compiled_source(ns=None, nq=None):
     """:func:`source_in_step`, compiled (and cached on disk) on first use: with
     its explicit signature numba would otherwise compile it at import, some
-    20 s on a cold cache, for every run."""
-    if not _COMPILED_SOURCE:
-        _COMPILED_SOURCE.append(numba.njit(_SOURCE_SIG, parallel=True, cache=True)(source_in_step))
-    return _COMPILED_SOURCE[0]
+    20 s on a cold cache, for every run.
+
+    For ``(ns, nq)`` in :data:`SPECIALISED` it is a copy whose
+    :func:`driven` calls the ROS3P copy with those sizes as constants; any
+    other sizes (or none given) get the general one.  A run compiles only the
+    variant it needs."""
+    key = (ns, nq) if (ns, nq) in SPECIALISED else None
+    if key not in _COMPILED_SOURCE:
+        f = source_in_step
+        if key is not None:
+            suffix, relax = SPECIALISED[key]
+            namespace = dict(globals())
+            namespace["relax_one"] = relax
+            namespace["driven"] = numba.njit(cache=True, inline="always")(
+                _renamed(driven.py_func, namespace, f"driven_{suffix}"))
+            f = _renamed(source_in_step, namespace, f"source_in_step_{suffix}")
+        _COMPILED_SOURCE[key] = numba.njit(_SOURCE_SIG, parallel=True, cache=True)(f)
+    return _COMPILED_SOURCE[key]
 
 
 @numba.njit(parallel=True, cache=True)
@@ -954,7 +982,7 @@ class CompiledIntegrator:
         if self._loaded:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
         ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
-        integrate = _compiled_source()
+        integrate = _compiled_source(stress.shape[1], state.shape[1])
         q_half = self._q_half
         ph._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
         integrate(kernel, self._prm, self._virtual_stiff, self._virtual_id, D, self.compliance,

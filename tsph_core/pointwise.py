@@ -361,6 +361,30 @@ def _solve(a, piv, b):
 @numba.njit(cache=True, _nrt=False)
 def relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit,
               max_steps):
+    """:func:`_relax_one_n`: ROS3P over tau for one particle, in place on y;
+    returns (status, steps)."""
+    return _relax_one_n(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit,
+                        max_steps)
+
+
+@numba.njit(cache=True, _nrt=False)
+def relax_one_plane_stress_2(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
+                             stiff_limit, max_steps):
+    """:func:`relax_one` with the sizes of plane stress with two state
+    variables (the Cam-Clay soil samples), ``ns = 3`` and ``nq = 2``, as
+    constants, so that the loops over the 5 components unroll: the same
+    operations in the same order, 1.21 times faster on the main job's source
+    calls (docs/benchmarks.md, "The source loop").  A second copy of the
+    ROS3P code, about 3.5 s more to compile, so only the taylor coupling's
+    source on such a scene uses it (:func:`tsph_core.fused._compiled_source`);
+    ``ns`` and ``nq`` are taken for the signature and not read."""
+    return _relax_one_n(kernel, prm, stiff, drive, y, 3, 2, tau, rtol, floor, w, stiff_limit,
+                        max_steps)
+
+
+@numba.njit(cache=True, _nrt=False, inline="always")
+def _relax_one_n(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, stiff_limit,
+                 max_steps):
     """ROS3P over tau for one particle, in place on y; returns (status, steps).
 
     ``drive`` is the elastic stress rate (:func:`_rhs`): all zero for the
