@@ -177,22 +177,64 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, 
     dim = velocity.shape[1]
     ns = stress.shape[1]
     nv = rv_ptr.size - 1
-    # one component at a time, with scalar accumulators over the neighbours:
-    # 1.4-1.9 times faster than accumulating every component into scratch
-    # arrays in one pass, and the same sums in the same order (bit-identical).
+    # scalar accumulators over the neighbours, each sum in the neighbours'
+    # order from 0 (bit-identical to any other such loop): in 2D all 13 in
+    # one pass, 1D one component at a time.  Accumulating into scratch arrays
+    # was 1.4-1.9 times slower than the per-component loops, and those were
+    # slower than the one pass (docs/benchmarks.md, "Phases of the elastic step").
     for j in prange(nv):
         lo, hi = rv_ptr[j], rv_ptr[j + 1]
-        for c in range(dim):
-            acc = 0.0
+        if dim == 2:
+            v0 = v1 = s0 = s1 = s2 = s3 = 0.0
+            vxx = vxy = vyx = vyy = sxx_x = syy_y = sxy_x = sxy_y = 0.0
             for k in range(lo, hi):
-                acc += rv_w[k] * velocity[rv_idx[k], c]
-            uh[j, c] = acc
-        for c in range(ns):
-            acc = 0.0
-            for k in range(lo, hi):
-                acc += rv_w[k] * stress[rv_idx[k], c]
-            uh[j, dim + c] = acc
-        if dim == 1:
+                src = rv_idx[k]
+                w = rv_w[k]
+                gx = rv_g[k, 0]
+                gy = rv_g[k, 1]
+                vx = velocity[src, 0]
+                vy = velocity[src, 1]
+                sx = stress[src, 0]
+                sy = stress[src, 1]
+                sxy = stress[src, 2]
+                v0 += w * vx
+                v1 += w * vy
+                s0 += w * sx
+                s1 += w * sy
+                s2 += w * sxy
+                if ns == 4:
+                    s3 += w * stress[src, 3]
+                vxx += vx * gx
+                vxy += vx * gy
+                vyx += vy * gx
+                vyy += vy * gy
+                sxx_x += sx * gx
+                syy_y += sy * gy
+                sxy_x += sxy * gx
+                sxy_y += sxy * gy
+            uh[j, 0] = v0 + 0.5 * dt * inv_rho * (sxx_x + sxy_y)
+            uh[j, 1] = v1 + 0.5 * dt * inv_rho * (sxy_x + syy_y)
+            uh[j, 2] = s0
+            uh[j, 3] = s1
+            uh[j, 4] = s2
+            if ns == 4:
+                uh[j, 5] = s3
+            rate_v[j, 0] = vxx
+            rate_v[j, 1] = vyy
+            rate_v[j, 2] = vxy + vyx
+            if ns == 4:  # eps_zz of plane strain
+                rate_v[j, 3] = 0.0
+        else:
+            for c in range(dim):
+                acc = 0.0
+                for k in range(lo, hi):
+                    acc += rv_w[k] * velocity[rv_idx[k], c]
+                uh[j, c] = acc
+            for c in range(ns):
+                acc = 0.0
+                for k in range(lo, hi):
+                    acc += rv_w[k] * stress[rv_idx[k], c]
+                uh[j, dim + c] = acc
             gv = 0.0
             gs = 0.0
             for k in range(lo, hi):
@@ -202,27 +244,6 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, 
             rate_v[j, 0] = gv
             if ns == 2:  # the lateral strain of uniaxial strain
                 rate_v[j, 1] = 0.0
-        else:
-            vxx = vxy = vyx = vyy = sxx_x = syy_y = sxy_x = sxy_y = 0.0
-            for k in range(lo, hi):
-                src = rv_idx[k]
-                gx = rv_g[k, 0]
-                gy = rv_g[k, 1]
-                vxx += velocity[src, 0] * gx
-                vxy += velocity[src, 0] * gy
-                vyx += velocity[src, 1] * gx
-                vyy += velocity[src, 1] * gy
-                sxx_x += stress[src, 0] * gx
-                syy_y += stress[src, 1] * gy
-                sxy_x += stress[src, 2] * gx
-                sxy_y += stress[src, 2] * gy
-            uh[j, 0] += 0.5 * dt * inv_rho * (sxx_x + sxy_y)
-            uh[j, 1] += 0.5 * dt * inv_rho * (sxy_x + syy_y)
-            rate_v[j, 0] = vxx
-            rate_v[j, 1] = vyy
-            rate_v[j, 2] = vxy + vyx
-            if ns == 4:  # eps_zz of plane strain
-                rate_v[j, 3] = 0.0
         for c in range(ns):
             acc = 0.0
             for e in range(ns):
@@ -241,6 +262,38 @@ def gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl
     nr, nc, dim = g2.shape
     for i in prange(nr):
         lo, hi = vr_ptr[i], vr_ptr[i + 1]
+        if dim == 2 and nc == 5:  # plane stress: the ten sums in one pass, as in half_step
+            x0 = y0 = x1 = y1 = x2 = y2 = x3 = y3 = x4 = y4 = 0.0
+            for k in range(lo, hi):
+                src = vr_idx[k]
+                gx = vr_g[k, 0]
+                gy = vr_g[k, 1]
+                f = uh[src, 0]
+                x0 += f * gx
+                y0 += f * gy
+                f = uh[src, 1]
+                x1 += f * gx
+                y1 += f * gy
+                f = uh[src, 2]
+                x2 += f * gx
+                y2 += f * gy
+                f = uh[src, 3]
+                x3 += f * gx
+                y3 += f * gy
+                f = uh[src, 4]
+                x4 += f * gx
+                y4 += f * gy
+            g2[i, 0, 0] = x0
+            g2[i, 0, 1] = y0
+            g2[i, 1, 0] = x1
+            g2[i, 1, 1] = y1
+            g2[i, 2, 0] = x2
+            g2[i, 2, 1] = y2
+            g2[i, 3, 0] = x3
+            g2[i, 3, 1] = y3
+            g2[i, 4, 0] = x4
+            g2[i, 4, 1] = y4
+            continue
         for c in range(nc):  # scalar accumulators, as in half_step (1.0-1.4x)
             if dim == 1:
                 gx = 0.0
