@@ -699,8 +699,10 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
         # scalar accumulators and loops, not slice assignments: 0.44 against
         # 0.72 ms a call at 3,321 particles, the same sums in the same order
         g00 = g01 = g10 = g11 = 0.0
-        for c in range(ns):
-            e[c] = 0.0
+        # e in scalars while summing (as in _interpolate_into: an array
+        # element reloaded and stored at every neighbour is a chain through
+        # memory), the same subtractions in the same order
+        e0 = e1 = e2 = e3 = 0.0
         for k in range(rv_ptr[j], rv_ptr[j + 1]):
             src = rv_idx[k]
             g00 += displacement[src, 0] * rv_g[k, 0]
@@ -708,8 +710,21 @@ def spurious(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, real_volume, virt
                 g01 += displacement[src, 0] * rv_g[k, 1]
                 g10 += displacement[src, 1] * rv_g[k, 0]
                 g11 += displacement[src, 1] * rv_g[k, 1]
-            for c in range(ns):
-                e[c] -= rv_w[k] * strain[src, c]
+            w = rv_w[k]
+            e0 -= w * strain[src, 0]
+            if ns > 1:
+                e1 -= w * strain[src, 1]
+            if ns > 2:
+                e2 -= w * strain[src, 2]
+            if ns > 3:
+                e3 -= w * strain[src, 3]
+        e[0] = e0
+        if ns > 1:
+            e[1] = e1
+        if ns > 2:
+            e[2] = e2
+        if ns > 3:
+            e[3] = e3
         # the compact strain: du/dx in 1D, (xx, yy, 2 xy) in 2D; zero for a
         # component the hypothesis fixes (the lateral strain of uniaxial
         # strain, eps_zz of plane strain)
