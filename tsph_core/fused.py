@@ -608,10 +608,10 @@ def _interpolate_into(ptr, idx, weights, f, out):
     For the common widths (2: a 1D velocity and stress, or two state
     variables; 5: plane stress; 6: plane strain) the sums are kept in
     scalars over the neighbours.  Accumulating in ``out`` stores and reloads
-    every component at every neighbour, a chain through memory: the filter's
-    round trip on the main job's operators took 195 us against 79 us with
-    scalars, and the main job's loop 4.02 -> 3.75 s (docs/benchmarks.md,
-    "Phases of the elastic step").  Each sum starts at 0 and
+    every component at every neighbour, a chain through memory: one round
+    trip of the filter at 3,321 particles, one thread, went from 78 to 47 ns
+    a particle (benchmarks/kernels.py; docs/benchmarks.md, "Phases of the
+    elastic step").  Each sum starts at 0 and
     adds the neighbours in order either way, so the values are the same to
     the last bit."""
     nc = f.shape[1]

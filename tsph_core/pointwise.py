@@ -373,8 +373,8 @@ def relax_one_plane_stress_2(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, fl
     """:func:`relax_one` with the sizes of plane stress with two state
     variables (the Cam-Clay soil samples), ``ns = 3`` and ``nq = 2``, as
     constants, so that the loops over the 5 components unroll: the same
-    operations in the same order, 1.21 times faster on the main job's source
-    calls (docs/benchmarks.md, "The source loop").  A second copy of the
+    operations in the same order, 1.08-1.15 times faster on the main job's
+    source calls (docs/benchmarks.md, "The source loop, 2026-12-24").  A second copy of the
     ROS3P code, about 3.5 s more to compile, so only the taylor coupling's
     source on such a scene uses it (:func:`tsph_core.fused._compiled_source`);
     ``ns`` and ``nq`` are taken for the signature and not read."""
