@@ -393,3 +393,18 @@ def test_a_change_of_the_linked_source_drops_the_compiled_cache(tmp_path):
     assert not any(f.exists() for f in cached) and other.exists()
     # the running process keeps its digest where numba caches fused.py
     assert (fused._cache_dir() / "fused.linked-sources").read_text() == fused._linked_digest()
+
+
+def test_no_place_to_cache_compiled_code_is_not_an_import_error(monkeypatch):
+    """Where numba finds no cache locator (a read-only install without a
+    user cache directory), the stale-cache check stands aside instead of
+    breaking the import of the compiled backend."""
+    import numba.core.caching
+
+    from tsph_core import fused
+
+    def no_locator(py_func):
+        raise RuntimeError("cannot cache function: no locator available for file")
+
+    monkeypatch.setattr(numba.core.caching, "FunctionCache", no_locator)
+    assert fused._cache_dir() is None

@@ -108,15 +108,21 @@ def _linked_digest() -> str:
     return hashlib.sha256(b"".join((here / f).read_bytes() for f in LINKED_SOURCES)).hexdigest()
 
 
-def _cache_dir() -> Path:
+def _cache_dir() -> Path | None:
     """Where numba caches this module's compiled functions (it depends on
-    ``NUMBA_CACHE_DIR`` and on whether the package directory is writable)."""
+    ``NUMBA_CACHE_DIR`` and on whether the package directory is writable);
+    None where numba finds no place to cache (it then compiles every run,
+    and nothing can be stale)."""
     from numba.core.caching import FunctionCache
 
-    return Path(FunctionCache(_linked_digest)._cache_path)
+    try:
+        return Path(FunctionCache(_linked_digest)._cache_path)
+    except Exception:  # numba's "no locator available for file ..."
+        return None
 
 
-_drop_stale_cache(_cache_dir(), _linked_digest())
+if (_dir := _cache_dir()) is not None:
+    _drop_stale_cache(_dir, _linked_digest())
 
 #: the stiffness cap ``lambda h`` of the driven source integration of the
 #: taylor coupling, as for the material point (tsph_core.point.STIFF_LIMIT):
