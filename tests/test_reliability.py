@@ -408,3 +408,16 @@ def test_no_place_to_cache_compiled_code_is_not_an_import_error(monkeypatch):
 
     monkeypatch.setattr(numba.core.caching, "FunctionCache", no_locator)
     assert fused._cache_dir() is None
+
+
+def test_a_cache_that_cannot_be_refreshed_warns_and_is_left(tmp_path):
+    """Where the cache directory cannot be written (here a path under a
+    regular file), the stale-cache check says so with a warning naming the
+    directory and what to do, and reports that nothing was dropped."""
+    from tsph_core import fused
+
+    blocker = tmp_path / "a file"
+    blocker.write_text("")
+    with pytest.warns(RuntimeWarning, match="NUMBA_CACHE_DIR") as caught:
+        assert not fused._drop_stale_cache(blocker / "cache", "a")
+    assert str(blocker / "cache") in str(caught[0].message)

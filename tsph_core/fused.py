@@ -577,7 +577,8 @@ SPECIALISED = {(3, 2): ("plane_stress_2", pointwise.relax_one_plane_stress_2)}
 
 def _renamed(f, namespace, name):
     """A copy of the Python function ``f`` named ``name`` whose globals are
-    ``namespace`` (its own cache entry on disk, as for :func:`serial_phases`)."""
+    ``namespace``: compiled, it has its own cache entry on disk
+    (:func:`serial_phases`, :func:`_compiled_source`)."""
     copy = _pytypes.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
     copy.__qualname__ = name
     copy.__doc__ = f.__doc__
@@ -809,11 +810,7 @@ def serial_phases() -> _pytypes.SimpleNamespace:
     if not _SERIAL:
         namespace = dict(globals())
         for name in _CHAIN:
-            f = globals()[name].py_func
-            copy = _pytypes.FunctionType(f.__code__, namespace, f"{name}_serial",
-                                         f.__defaults__, f.__closure__)
-            copy.__qualname__ = copy.__name__
-            copy.__doc__ = f.__doc__
+            copy = _renamed(globals()[name].py_func, namespace, f"{name}_serial")
             namespace[name] = _SERIAL[name] = numba.njit(cache=True)(copy)
     return _pytypes.SimpleNamespace(**_SERIAL)
 
