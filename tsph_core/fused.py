@@ -28,6 +28,7 @@ copies of the same elastic phases (:func:`serial_phases`,
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import types as _pytypes
@@ -42,8 +43,8 @@ from . import pointwise, source
 from .boundary import is_free
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
-                        _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _scratch,
-                        _total, _zeros, relax_one, spread_stride)
+                        _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _relax_at,
+                        _scratch, _total, _zeros, relax_one, spread_stride)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -436,7 +437,7 @@ def _flushed(x):
 
 
 @numba.njit(cache=True, inline="always")
-def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
+def driven(kernel, relax, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     """``sigma' = drive - D' eps_dot_vp``, ``q' = q_dot`` over tau for one
     particle, in place on y: ROS3P under error control with the stiffness cap
     :data:`DRIVEN_STIFF_LIMIT`, at most :data:`DRIVEN_MAX_STEPS` steps.  Where
@@ -446,20 +447,21 @@ def driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero):
     :data:`DRIVEN_SPLIT` Strang substeps, relaxation at frozen strain over
     h/2, the elastic drive over h, relaxation over h/2: the split coupling
     at the scale of the particle, stable for any stiffness.  Returns the
-    status code."""
+    status code.  ``relax`` is :func:`~tsph_core.pointwise.relax_one` or a
+    copy of it, as a first-class function (:func:`_compiled_source`)."""
     k = ns + nq
     for a in range(k):
         y0[a] = y[a]
     h = tau / DRIVEN_SPLIT
-    # one call site of relax_one, each site being a copy of its code to
-    # compile: pass -1 is the driven attempt, passes 0 ... 2 DRIVEN_SPLIT - 1
-    # the half-step relaxations, with the drive after each even one
+    # one call site of relax: pass -1 is the driven attempt, passes 0 ...
+    # 2 DRIVEN_SPLIT - 1 the half-step relaxations, with the drive after each
+    # even one
     for s in range(-1, 2 * DRIVEN_SPLIT):
         first = s < 0
-        code, _ = relax_one(kernel, prm, stiff, drive if first else zero, y, ns, nq,
-                            tau if first else 0.5 * h, rtol, floor, w,
-                            DRIVEN_STIFF_LIMIT if first else 0.0,
-                            np.int64(DRIVEN_MAX_STEPS if first else MAX_STEPS))
+        code, _ = relax(kernel, prm, stiff, drive if first else zero, y, ns, nq,
+                        tau if first else 0.5 * h, rtol, floor, w,
+                        DRIVEN_STIFF_LIMIT if first else 0.0,
+                        np.int64(DRIVEN_MAX_STEPS if first else MAX_STEPS))
         if first:
             if code != TOO_MANY_STEPS:
                 return code
@@ -490,8 +492,8 @@ def _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive):
         y[ns + a] = q[i, a]
 
 
-def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, volume, start,
-                   q, rate, tau, rtol, out, col, work, status):
+def source_in_step(relax_at, kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, volume,
+                   start, q, rate, tau, rtol, out, col, work, status):
     """The source inside a Taylor step (seed eqs. 12-13), particle by particle:
     from ``start[i]`` and ``q[i]``, integrate
 
@@ -508,7 +510,8 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
     energy dissipated, ``volume[i] sigma_mid : (tau eps_dot - C Delta sigma)``;
     ``status[i]`` an error code of :mod:`tsph_core.pointwise`.  Returns the
     number integrated.  ``kernel_at`` is the model kernel's
-    :func:`tsph_core.pointwise.address`.
+    :func:`tsph_core.pointwise.address`, ``relax_at`` that of the ROS3P
+    function :func:`driven` calls (:func:`_compiled_source`).
 
     Step 1 calls it for the virtual particles (``tau = dt/2``, from ``N_rv
     sigma`` and ``N_rv q``, into the stress columns of ``u_half``), step 2
@@ -516,6 +519,7 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
     Compiled on first use (:func:`_compiled_source`), so that a run without
     the taylor coupling never compiles it."""
     kernel = _kernel_at(kernel_at[0], kernel_at[1])
+    relax = _relax_at(relax_at[0], relax_at[1])
     n, ns = start.shape
     nq = q.shape[1]
     floor = 1e-9 * _abs_max(drive_stiff)
@@ -546,7 +550,8 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
             # the drive D' eps_dot with the particle's own (held-stress) stiffness:
             # a held component is neither driven nor relaxed
             _load(stiffs, stiff_id, start, q, rate, i, stiff, y, drive)
-            code = driven(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0, zero)
+            code = driven(kernel, relax, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w, y0,
+                          zero)
             status[i] = code
             if code != OK:
                 continue
@@ -567,18 +572,20 @@ def source_in_step(kernel_at, prm, stiffs, stiff_id, drive_stiff, compliance, vo
 
 _SOURCE_SIG = types.int64(_i, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
                           types.float64, types.float64, _m, types.int64, _v, _i)
-#: the compiled variants of :func:`source_in_step`, by ``(ns, nq)`` or None
+#: the compiled variants of :func:`source_in_step`, by ``(ns, nq)`` or None,
+#: and the one compiled function they share
 _COMPILED_SOURCE: dict = {}
+_SOURCE_LOOP: list = []
 #: stress components and state variables for which the per-particle ROS3P
 #: has a copy with those sizes as constants
 #: (:func:`tsph_core.pointwise.relax_one_plane_stress_2`)
-SPECIALISED = {(3, 2): ("plane_stress_2", pointwise.relax_one_plane_stress_2)}
+SPECIALISED = {(3, 2): pointwise.relax_one_plane_stress_2}
 
 
 def _renamed(f, namespace, name):
     """A copy of the Python function ``f`` named ``name`` whose globals are
     ``namespace``: compiled, it has its own cache entry on disk
-    (:func:`serial_phases`, :func:`_compiled_source`)."""
+    (:func:`serial_phases`)."""
     copy = _pytypes.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
     copy.__qualname__ = name
     copy.__doc__ = f.__doc__
@@ -586,25 +593,27 @@ def _renamed(f, namespace, name):
 
 
 def _compiled_source(ns=None, nq=None):
-    """:func:`source_in_step`, compiled (and cached on disk) on first use: with
-    its explicit signature numba would otherwise compile it at import, some
-    20 s on a cold cache, for every run.
+    """:func:`source_in_step`, compiled (and cached on disk) on first use,
+    with the same arguments but ``relax_at``: with its explicit signature
+    numba would otherwise compile it at import, for every run.
 
-    For ``(ns, nq)`` in :data:`SPECIALISED` it is a copy whose
-    :func:`driven` calls the ROS3P copy with those sizes as constants; any
-    other sizes (or none given) get the general one.  A run compiles only the
-    variant it needs."""
+    For ``(ns, nq)`` in :data:`SPECIALISED` it calls the ROS3P copy with
+    those sizes as constants; any other sizes (or none given) the general
+    :func:`~tsph_core.pointwise.relax_one`.  It calls either through its
+    address (:func:`tsph_core.pointwise.function_at`): one compilation of
+    :func:`source_in_step` serves every variant, and it does not link in,
+    and compile again, the code of ROS3P (6.5 s instead of 8.4-9.7 s for
+    each variant, docs/benchmarks.md, "Compilation").  A run compiles only
+    the ROS3P copy it needs."""
     key = (ns, nq) if (ns, nq) in SPECIALISED else None
     if key not in _COMPILED_SOURCE:
-        f = source_in_step
-        if key is not None:
-            suffix, relax = SPECIALISED[key]
-            namespace = dict(globals())
-            namespace["relax_one"] = relax
-            namespace["driven"] = numba.njit(cache=True, inline="always")(
-                _renamed(driven.py_func, namespace, f"driven_{suffix}"))
-            f = _renamed(source_in_step, namespace, f"source_in_step_{suffix}")
-        _COMPILED_SOURCE[key] = numba.njit(_SOURCE_SIG, parallel=True, cache=True)(f)
+        if not _SOURCE_LOOP:
+            _SOURCE_LOOP.append(numba.njit(types.int64(_i, *_SOURCE_SIG.args), parallel=True,
+                                           cache=True)(source_in_step))
+        relax = SPECIALISED[key] if key is not None else relax_one
+        # relax is a module's global, alive as long as its address is used
+        _COMPILED_SOURCE[key] = functools.partial(
+            _SOURCE_LOOP[0], pointwise.address(relax, pointwise.RELAX_ONE_SIG))
     return _COMPILED_SOURCE[key]
 
 

@@ -102,7 +102,7 @@ _ACTIVE_SIG = types.boolean[::1](KERNEL_TYPE, _v, _m, _m)
 OK, NONFINITE, TOO_MANY_STEPS = 0, 1, 2
 
 
-def address(kernel) -> np.ndarray:
+def address(kernel, sig=KERNEL_SIGNATURE) -> np.ndarray:
     """``int64[2]``: the two entry points of a compiled kernel that a
     first-class function value holds, its C wrapper and its Numba function.
 
@@ -113,31 +113,57 @@ def address(kernel) -> np.ndarray:
     Numba looks both addresses up through its Python API on every call
     (``numba.experimental.function_type``), which on a 1D bar of 201
     particles was 64 % of a step.  Computed once per run; the
-    kernel must stay alive meanwhile (a model class holds it)."""
-    sig = KERNEL_SIGNATURE
+    kernel must stay alive meanwhile (a model class holds it).  With
+    ``sig``, the same for another explicitly typed function: ROS3P, called
+    through its address by the threaded loops (:func:`function_at`)."""
     jit = getattr(_function_type, "_get_jit_address", None)
     return np.array([_function_type._get_wrapper_address(kernel, sig),
                      jit(kernel, sig) if jit is not None else 0], dtype=np.int64)
 
 
-@intrinsic
-def _kernel_at(typingctx, c_addr, jit_addr):
-    """The kernel whose :func:`address` is ``(c_addr, jit_addr)``, as a
-    ``KERNEL_TYPE`` value: the struct Numba builds when it unboxes a
-    kernel object, filled from the two addresses (a zero ``jit_addr`` is
-    called through the C wrapper)."""
-    def codegen(context, builder, signature, args):
-        fn = cgutils.create_struct_proxy(KERNEL_TYPE)(context, builder)
-        ptr = context.get_value_type(types.voidptr)
-        names = set(context.data_model_manager[KERNEL_TYPE]._fields)
-        for name in names:
-            setattr(fn, name, cgutils.get_null_value(ptr))
-        setattr(fn, "c_addr" if "c_addr" in names else "addr", builder.inttoptr(args[0], ptr))
-        if "jit_addr" in names:
-            fn.jit_addr = builder.inttoptr(args[1], ptr)
-        return fn._getvalue()
+def function_at(fn_type):
+    """An intrinsic ``f(c_addr, jit_addr)`` giving the ``fn_type`` value whose
+    :func:`address` is ``(c_addr, jit_addr)``: the struct Numba builds when
+    it unboxes a first-class function object, filled from the two
+    addresses (a zero ``jit_addr`` is called through the C wrapper).
 
-    return KERNEL_TYPE(types.int64, types.int64), codegen
+    A call through it is not linked into the caller: a caller that calls
+    a compiled function directly links that function's code into its own
+    and generates its machine code again (docs/benchmarks.md,
+    "Compilation")."""
+    @intrinsic
+    def at(typingctx, c_addr, jit_addr):
+        def codegen(context, builder, signature, args):
+            fn = cgutils.create_struct_proxy(fn_type)(context, builder)
+            ptr = context.get_value_type(types.voidptr)
+            names = set(context.data_model_manager[fn_type]._fields)
+            for name in names:
+                setattr(fn, name, cgutils.get_null_value(ptr))
+            setattr(fn, "c_addr" if "c_addr" in names else "addr", builder.inttoptr(args[0], ptr))
+            if "jit_addr" in names:
+                fn.jit_addr = builder.inttoptr(args[1], ptr)
+            return fn._getvalue()
+
+        return fn_type(types.int64, types.int64), codegen
+
+    return at
+
+
+#: the type of :func:`_scratch`'s tuple, and the signature of :func:`relax_one`
+#: and its copies as first-class functions: the threaded loops call them
+#: through their address (:func:`_relax_loop`,
+#: :func:`tsph_core.fused.source_in_step`)
+SCRATCH_TYPE = types.Tuple((_v, _v, _v, _v, _m) + (_v,) * 8 + (_m, _m, types.int64[::1]))
+RELAX_ONE_SIG = types.UniTuple(types.int64, 2)(
+    KERNEL_TYPE, _v, _m, _v, _v, types.int64, types.int64, types.float64, types.float64,
+    types.float64, SCRATCH_TYPE, types.float64, types.int64)
+RELAX_ONE_TYPE = types.FunctionType(RELAX_ONE_SIG)
+_relax_at = function_at(RELAX_ONE_TYPE)
+
+
+#: the kernel whose :func:`address` is ``(c_addr, jit_addr)``, as a
+#: ``KERNEL_TYPE`` value (:func:`function_at`)
+_kernel_at = function_at(KERNEL_TYPE)
 
 
 def typed_on_first_call(signature, **options):
@@ -564,9 +590,23 @@ def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
                      _scratch(ns, nq), 0.0, np.int64(MAX_STEPS))
 
 
-@typed_on_first_call(_RELAX_SIG, parallel=True)
 def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
           work, status):
+    """Relax every real particle over tau, in place; returns the number active
+    (:func:`_relax_loop`, given :func:`relax_one`'s address)."""
+    if not _RELAX_ONE_AT:
+        _RELAX_ONE_AT.append(address(relax_one, RELAX_ONE_SIG))
+    return _relax_loop(_RELAX_ONE_AT[0], kernel_at, prm, stiffs, stiff_id, compliance, volume,
+                       stress, state, tau, rtol, work, status)
+
+
+#: :func:`relax_one`'s :func:`address`, taken on first use
+_RELAX_ONE_AT: list = []
+
+
+@typed_on_first_call(types.int64(types.int64[::1], *_RELAX_SIG.args), parallel=True)
+def _relax_loop(relax_at, kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state,
+                tau, rtol, work, status):
     """Relax every real particle over tau, in place; returns the number active.
 
     ``kernel_at`` is the model kernel's :func:`address`;
@@ -576,8 +616,11 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
     compliance), times the volume; ``status[i]`` an error code
     (:data:`OK`, :data:`NONFINITE`, :data:`TOO_MANY_STEPS`).  Each particle is
     integrated independently, so the result does not depend on the thread
-    count."""
+    count.  ``relax_at`` is :func:`relax_one`'s address: called through
+    it, ROS3P's code is not linked into this loop and compiled again with
+    it (:func:`function_at`)."""
     kernel = _kernel_at(kernel_at[0], kernel_at[1])
+    relax_one_at = _relax_at(relax_at[0], relax_at[1])
     n, ns = stress.shape
     nq = state.shape[1]
     floor = 1e-9 * _abs_max(stiffs[0])
@@ -610,8 +653,8 @@ def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, t
             for a in range(nq):
                 y[ns + a] = state[i, a]
             _copy_stiffness(stiffs, stiff_id[i], stiff)
-            code, steps = relax_one(kernel, prm, stiff, frozen, y, ns, nq, tau, rtol, floor, w,
-                                    0.0, np.int64(MAX_STEPS))
+            code, steps = relax_one_at(kernel, prm, stiff, frozen, y, ns, nq, tau, rtol, floor,
+                                       w, 0.0, np.int64(MAX_STEPS))
             status[i] = code
             work[i] = 0.0
             if steps == 0 or code != OK:
