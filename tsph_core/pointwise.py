@@ -578,30 +578,43 @@ def _scratch(ns, nq):
             np.empty(k, dtype=np.int64))
 
 
-@typed_on_first_call(types.UniTuple(types.int64, 2)(
-    KERNEL_TYPE, _v, _m, _v, _v, types.int64, types.int64, types.float64, types.float64,
-    types.float64))
+def _relax_one_at() -> np.ndarray:
+    """:func:`relax_one`'s :func:`address`, taken (and the function compiled
+    or loaded from the cache) on first use.  The compiled callers below take
+    it, and call ROS3P through it rather than linking in its code
+    (:func:`function_at`)."""
+    if not _RELAX_ONE_AT:
+        _RELAX_ONE_AT.append(address(relax_one, RELAX_ONE_SIG))
+    return _RELAX_ONE_AT[0]
+
+
+_RELAX_ONE_AT: list = []
+
+
 def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
     """:func:`relax_one` for one particle called from Python (tests, tools),
-    with its own scratch.  Explicitly typed, so compiled once and cached for
+    with its own scratch; returns ``(status, steps)``
+    (:func:`_relax_point`)."""
+    return _relax_point(_relax_one_at(), kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor)
+
+
+@typed_on_first_call(types.UniTuple(types.int64, 2)(
+    types.int64[::1], KERNEL_TYPE, _v, _m, _v, _v, types.int64, types.int64, types.float64,
+    types.float64, types.float64))
+def _relax_point(relax_at, kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
+    """:func:`relax_point`, explicitly typed, so compiled once and cached for
     every model; a call of ``relax_one`` itself with a model's kernel would
     be compiled anew in each process."""
-    return relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor,
-                     _scratch(ns, nq), 0.0, np.int64(MAX_STEPS))
+    return _relax_at(relax_at[0], relax_at[1])(kernel, prm, stiff, drive, y, ns, nq, tau, rtol,
+                                               floor, _scratch(ns, nq), 0.0, np.int64(MAX_STEPS))
 
 
 def relax(kernel_at, prm, stiffs, stiff_id, compliance, volume, stress, state, tau, rtol,
           work, status):
     """Relax every real particle over tau, in place; returns the number active
     (:func:`_relax_loop`, given :func:`relax_one`'s address)."""
-    if not _RELAX_ONE_AT:
-        _RELAX_ONE_AT.append(address(relax_one, RELAX_ONE_SIG))
-    return _relax_loop(_RELAX_ONE_AT[0], kernel_at, prm, stiffs, stiff_id, compliance, volume,
+    return _relax_loop(_relax_one_at(), kernel_at, prm, stiffs, stiff_id, compliance, volume,
                        stress, state, tau, rtol, work, status)
-
-
-#: :func:`relax_one`'s :func:`address`, taken on first use
-_RELAX_ONE_AT: list = []
 
 
 @typed_on_first_call(types.int64(types.int64[::1], *_RELAX_SIG.args), parallel=True)
@@ -620,7 +633,7 @@ def _relax_loop(relax_at, kernel_at, prm, stiffs, stiff_id, compliance, volume, 
     it, ROS3P's code is not linked into this loop and compiled again with
     it (:func:`function_at`)."""
     kernel = _kernel_at(kernel_at[0], kernel_at[1])
-    relax_one_at = _relax_at(relax_at[0], relax_at[1])
+    relax = _relax_at(relax_at[0], relax_at[1])
     n, ns = stress.shape
     nq = state.shape[1]
     floor = 1e-9 * _abs_max(stiffs[0])
@@ -653,8 +666,8 @@ def _relax_loop(relax_at, kernel_at, prm, stiffs, stiff_id, compliance, volume, 
             for a in range(nq):
                 y[ns + a] = state[i, a]
             _copy_stiffness(stiffs, stiff_id[i], stiff)
-            code, steps = relax_one_at(kernel, prm, stiff, frozen, y, ns, nq, tau, rtol, floor,
-                                       w, 0.0, np.int64(MAX_STEPS))
+            code, steps = relax(kernel, prm, stiff, frozen, y, ns, nq, tau, rtol, floor, w,
+                                0.0, np.int64(MAX_STEPS))
             status[i] = code
             work[i] = 0.0
             if steps == 0 or code != OK:
@@ -674,9 +687,17 @@ def _relax_loop(relax_at, kernel_at, prm, stiffs, stiff_id, compliance, volume, 
     return _total(counts)
 
 
-@typed_on_first_call(_PATH_SIG)
 def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_steps, out,
                 substeps):
+    """A material point driven at a constant strain rate, ``out[0] = y`` to
+    ``out[-1]`` (:func:`_strain_path`, given :func:`relax_one`'s address)."""
+    return _strain_path(_relax_one_at(), kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit,
+                        max_steps, out, substeps)
+
+
+@typed_on_first_call(types.UniTuple(types.int64, 2)(types.int64[::1], *_PATH_SIG.args))
+def _strain_path(relax_at, kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_steps,
+                 out, substeps):
     """A material point driven at a constant strain rate, ``out[0] = y`` to ``out[-1]``.
 
     Each of the ``out.shape[0] - 1`` intervals of length ``dt`` is one call
@@ -686,7 +707,9 @@ def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_ste
     bisection on the elastic path, so that the kink of ``<F - F0>`` falls
     on a step boundary.  ``substeps[k]`` is the number of ROS3P steps of interval k.
     Returns ``(status, interval)``: :data:`OK` and the number of intervals,
-    or the error code and the interval that failed."""
+    or the error code and the interval that failed.  ``relax_at`` is
+    :func:`relax_one`'s address."""
+    relax = _relax_at(relax_at[0], relax_at[1])
     ns = y.shape[0] - nq
     w = _scratch(ns, nq)
     sig4, qv, ep4, qd, jac4, f0, fs, u1, u2, u3, ys, est, scale, jac, m, piv = w
@@ -721,8 +744,8 @@ def strain_path(kernel, prm, stiff, drive, y, nq, dt, rtol, stiff_limit, max_ste
                 for j in range(ns):
                     y[j] += hi * dt * drive[j]
                 tau = (1.0 - hi) * dt
-        code, steps = relax_one(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
-                                stiff_limit, max_steps)
+        code, steps = relax(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor, w,
+                            stiff_limit, max_steps)
         substeps[k] = steps
         if code != OK:
             return code, k
