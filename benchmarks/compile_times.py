@@ -13,6 +13,15 @@ two signatures appears twice.
     python benchmarks/compile_times.py [--case examples/soil_full.toml]
 
 Writes benchmarks/results/compile_times.{json,txt}.  About 30 s.
+
+With ``--sources [CHECKOUT ...]`` it times instead the taylor coupling's
+two compiled sources, the main job's plane-stress variant
+(``fused._compiled_source(3, 2)``) and then the general one
+(``fused._compiled_source()``, what every other model and hypothesis
+runs), each checkout in a fresh process on its own empty cache, in turn,
+three rounds, so that checkouts can be compared on this noisy machine
+(``git worktree add``).  Writes benchmarks/results/compile_sources.{json,txt}.
+About 1 minute per checkout and round.
 """
 from __future__ import annotations
 
@@ -52,11 +61,57 @@ for ts, e in rec.buffer:
 print(json.dumps({"wall_s": wall, "rows": rows}))
 """
 
+SOURCES_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from tsph_core import fused
+t1 = time.perf_counter()
+fused._compiled_source(3, 2)
+t2 = time.perf_counter()
+fused._compiled_source()
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "plane_stress_2_s": t2 - t1, "general_s": t3 - t2}))
+"""
+
+
+def sources(trees: list[str]) -> None:
+    runs = {t: [] for t in trees}
+    for _ in range(3):
+        for t in trees:
+            with tempfile.TemporaryDirectory() as tmp:
+                env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache"),
+                       "PYTHONPATH": t}
+                done = subprocess.run([sys.executable, "-c", SOURCES_CHILD], env=env, cwd=t,
+                                      capture_output=True, text=True, check=True)
+            runs[t].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    lines = [f"{'checkout':<24} {'plane_stress_2 [s]':>26} {'then general [s]':>24} "
+             f"{'both, best [s]':>15}"]
+    for t in trees:
+        ps = [r["plane_stress_2_s"] for r in runs[t]]
+        gen = [r["general_s"] for r in runs[t]]
+        both = min(a + b for a, b in zip(ps, gen))
+        lines.append(f"{Path(t).name:<24} {' '.join(f'{x:6.2f}' for x in ps):>26} "
+                     f"{' '.join(f'{x:6.2f}' for x in gen):>24} {both:>15.2f}")
+    print("\n".join(lines))
+    meta = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), trees=trees,
+                machine=platform.processor() or platform.machine(), cores=os.cpu_count())
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "compile_sources.json").write_text(json.dumps(dict(meta=meta, runs=runs), indent=1))
+    (OUT / "compile_sources.txt").write_text(
+        f"# {meta['date']}, {meta['cores']} cores; each on an empty cache, three rounds in "
+        f"turn\n" + "\n".join(lines) + "\n")
+
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", default="examples/soil_full.toml")
+    ap.add_argument("--sources", nargs="*", metavar="CHECKOUT",
+                    help="time the taylor source's two compiled variants instead, for each "
+                         "checkout (default: this one)")
     args = ap.parse_args()
+    if args.sources is not None:
+        sources([str(Path(t).resolve()) for t in args.sources] or [str(ROOT)])
+        return
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
         done = subprocess.run([sys.executable, "-c", CHILD, str(ROOT / args.case)], env=env,

@@ -72,8 +72,11 @@ def _drop_stale_cache(cache_dir: Path, digest: str) -> bool:
 
     numba validates a cached function against its own source file alone
     (its modification time and size) and the bytecode of its body.  But
-    :func:`source_in_step` and the relaxations link in the code of
-    :mod:`tsph_core.pointwise` (``relax_one``, ``_lu``, ...): after an
+    :func:`source_in_step` and the relaxations link in code of
+    :mod:`tsph_core.pointwise` (``_scratch``, ``_components_to_tensor``,
+    the intrinsics that rebuild the kernel and ROS3P from their addresses;
+    until ROS3P was called through its address, ``relax_one`` and ``_lu``
+    themselves): after an
     edit of pointwise.py, or an upgrade that changes it and not this
     file, numba would go on loading the old compiled code from the cache,
     silently.  (It did, on 2026-12-24: a change of ``_lu`` was measured and
