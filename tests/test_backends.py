@@ -203,7 +203,11 @@ def test_the_plane_stress_source_variant_is_the_general_one_bit_for_bit():
                        np.linalg.inv(D), np.ones(n), start, q, rate, tau, pointwise.RTOL, out, 0,
                        work, status)
         results.append((count, out, q, work, status))
+    # two ROS3P copies behind one compiled threaded loop, which calls them
+    # through their addresses rather than compiling each into a loop of its own
     assert fused._compiled_source(3, 2) is not general
+    assert fused._compiled_source(3, 2).func is general.func
+    assert not np.array_equal(fused._compiled_source(3, 2).args[0], general.args[0])
     assert results[0][0] > n // 2  # most particles are integrated
     assert (results[0][4] == pointwise.OK).all()
     assert results[0][0] == results[1][0]
