@@ -44,7 +44,7 @@ from .boundary import is_free
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
                         _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _relax_at,
-                        _scratch, _total, _zeros, relax_one, spread_stride)
+                        _scratch, _total, _zeros, spread_stride)
 from .scene import Scene
 
 _i, _v, _m = types.int64[::1], types.float64[::1], types.float64[:, ::1]
@@ -613,10 +613,10 @@ def _compiled_source(ns=None, nq=None):
         if not _SOURCE_LOOP:
             _SOURCE_LOOP.append(numba.njit(types.int64(_i, *_SOURCE_SIG.args), parallel=True,
                                            cache=True)(source_in_step))
-        relax = SPECIALISED[key] if key is not None else relax_one
-        # relax is a module's global, alive as long as its address is used
-        _COMPILED_SOURCE[key] = functools.partial(
-            _SOURCE_LOOP[0], pointwise.address(relax, pointwise.RELAX_ONE_SIG))
+        # the ROS3P functions are modules' globals, alive while their addresses are used
+        relax_at = (pointwise.address(SPECIALISED[key], pointwise.RELAX_ONE_SIG)
+                    if key is not None else pointwise._relax_one_at())
+        _COMPILED_SOURCE[key] = functools.partial(_SOURCE_LOOP[0], relax_at)
     return _COMPILED_SOURCE[key]
 
 
