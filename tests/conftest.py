@@ -1,11 +1,72 @@
+import os
 import sys
 from pathlib import Path
 
-import numpy as np
-import pytest
+# The suite runs on two pytest-xdist workers (pyproject.toml, addopts), each
+# with numba's threads.  libgomp's idle threads spin before they sleep, and
+# on two cores the spinning threads of one worker starve the other: the
+# suite took more than 10 minutes, against 130 s with passive waiting
+# (docs/benchmarks.md, "The test suite").  Read when the OpenMP layer loads,
+# at the first threaded call, so it must be set before any test runs one.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# OpenBLAS's threads (numpy's eigenvalues of the stability tests) spin in the
+# same way; one per worker.  Read when numpy loads: before the import below.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).parents[1]
 # scene set-ups are shared with benchmarks/ (one definition, two users)
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def _compile_threaded():
+    """The main job's compiled code: the threaded elastic phases, the
+    threaded spurious-mode sums and the taylor source's loop with its
+    plane-stress ROS3P copy (about 26 s on an empty cache)."""
+    import tsph_core as tsph
+    from tsph_core import fused
+
+    fused._compiled_source(3, 2)
+    sim = tsph.Simulation(tsph.load_case(ROOT / "examples" / "soil_elastic.toml"))
+    sim.step(1)
+    sim.spurious_energy()
+
+
+def _compile_serial():
+    """The small scenes' serial phases, the general ROS3P, the split
+    coupling's relaxation loop and the material point (about 20 s)."""
+    import tsph_core as tsph
+    from tsph_core import pointwise
+
+    pointwise._relax_one_at()
+    case = tsph.load_case(ROOT / "examples" / "bar_viscoplastic.toml")
+    case.numerics.source_coupling = "split"
+    sim = tsph.Simulation(case)
+    sim.step(20)
+    sim.spurious_energy()
+    from tsph_models.perzyna_cam_clay import PerzynaCamClay
+    tsph.material_point(PerzynaCamClay, PerzynaCamClay.example, (-0.1, -0.1, 0.0), 1e-3, steps=2)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _share_the_compilation():
+    """On an empty Numba cache each worker would compile the same kernels,
+    and the two compilations would take the two cores for about 50 s.
+    Instead each worker first compiles its share of the kernels that most
+    tests need, and the other loads them from the cache when it reaches
+    them.  Only the order of the compilation changes: every function is
+    compiled from the same source with the same signature as when a test
+    first calls it.  A warm cache makes this a load of about a second."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if not worker.startswith("gw") or count < 2:
+        return
+    shares = (_compile_threaded, _compile_serial)
+    for j, share in enumerate(shares):
+        if j % count == int(worker[2:]) % len(shares):
+            share()
 
 
 @pytest.fixture

@@ -336,6 +336,7 @@ def test_a_signal_closes_the_file_as_interrupted_with_every_row(signum, code, go
         while _snapshots(partial) < 2 and time.monotonic() < deadline:
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.05)
+        assert _snapshots(partial) >= 2, "the run wrote fewer than two snapshots in 120 s"
         assert main(["run", str(case), "-o", str(out), "--quiet"]) == 2
         assert "another run (pid" in capsys.readouterr().err
         proc.send_signal(signum)
@@ -363,6 +364,7 @@ def test_a_killed_run_leaves_the_good_result_and_no_lock_held(good_result, tmp_p
         while _snapshots(tsph.partial_path(out)) < 1 and time.monotonic() < deadline:
             assert proc.poll() is None
             time.sleep(0.05)
+        assert _snapshots(tsph.partial_path(out)) >= 1, "the run wrote no snapshot in 120 s"
     finally:
         proc.kill()
         proc.wait()

@@ -1,0 +1,94 @@
+"""Wall time of the default test suite (issue 10, acceptance 6;
+docs/benchmarks.md, "The test suite").
+
+Runs ``python -m pytest -q`` in this checkout as the README's second command
+does, each time on a new, empty ``NUMBA_CACHE_DIR`` (what a fresh clone
+has), in three settings, in turn, for ``--rounds`` rounds, so that they are
+compared on the same noisy machine:
+
+- ``default``: the suite's settings (``-n 2``, pyproject.toml;
+  passive OpenMP waiting and one OpenBLAS thread per worker, tests/conftest.py);
+- ``serial``: ``-n 0``, one process, as the suite ran before;
+- ``two workers, spinning``: ``-n 2`` with ``OMP_WAIT_POLICY=ACTIVE`` and
+  ``OPENBLAS_NUM_THREADS=2``, what the conftest settings avoid (stopped
+  after ``--limit`` seconds; off unless ``--spinning``).
+
+Reports pytest's own "passed in" time and the wall time of the process.
+
+    python benchmarks/suite_time.py [--rounds 1] [--spinning] [--limit 600]
+
+Writes benchmarks/results/suite_time.{json,txt}.  About 6 minutes a round.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+SETTINGS = {
+    "default": ([], {}),
+    "serial": (["-n", "0"], {}),
+    "two workers, spinning": ([], {"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}),
+}
+
+
+def run(args: list[str], env: dict, limit: float) -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, **env, "NUMBA_CACHE_DIR": cache}
+        t0 = time.perf_counter()
+        try:
+            done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                   *args], cwd=ROOT, env=env, capture_output=True, text=True,
+                                  timeout=limit)
+        except subprocess.TimeoutExpired:
+            return {"wall_s": time.perf_counter() - t0, "pytest_s": None, "summary": "timed out"}
+        wall = time.perf_counter() - t0
+    last = done.stdout.strip().splitlines()[-1]
+    m = re.search(r" in ([0-9.]+)s", last)
+    return {"wall_s": wall, "pytest_s": float(m.group(1)) if m else None, "summary": last,
+            "returncode": done.returncode}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--spinning", action="store_true")
+    ap.add_argument("--limit", type=float, default=600.0)
+    a = ap.parse_args()
+    names = [n for n in SETTINGS if a.spinning or n != "two workers, spinning"]
+    rows = {n: [] for n in names}
+    for _ in range(a.rounds):
+        for n in names:
+            args, env = SETTINGS[n]
+            rows[n].append(run(args, env, a.limit))
+            r = rows[n][-1]
+            print(f"{n:24s} pytest {r['pytest_s']} s, wall {r['wall_s']:.1f} s: {r['summary']}",
+                  flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    result = {"date": datetime.datetime.now().isoformat(timespec="seconds"),
+              "machine": f"{platform.node()} {platform.processor() or platform.machine()} "
+                         f"{os.cpu_count()} cores",
+              "python": sys.version.split()[0], "rows": rows}
+    (OUT / "suite_time.json").write_text(json.dumps(result, indent=1))
+    lines = [f"# {result['date']}, {result['machine']}, empty Numba cache each run",
+             "| setting | pytest time [s] | process wall [s] | summary |", "|---|---|---|---|"]
+    for n in names:
+        for r in rows[n]:
+            p = "—" if r["pytest_s"] is None else f"{r['pytest_s']:.1f}"
+            lines.append(f"| {n} | {p} | {r['wall_s']:.1f} | {r['summary']} |")
+    (OUT / "suite_time.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
