@@ -9,15 +9,20 @@ compared on the same noisy machine:
 - ``default``: the suite's settings (``-n 2``, pyproject.toml;
   passive OpenMP waiting and one OpenBLAS thread per worker, tests/conftest.py);
 - ``serial``: ``-n 0``, one process, as the suite ran before;
+- ``two workers, by file``: ``--dist loadfile``, each test file's tests on
+  one worker, so that module fixtures and per-process memos are not
+  computed twice (off unless ``--by-file``);
 - ``two workers, spinning``: ``-n 2`` with ``OMP_WAIT_POLICY=ACTIVE`` and
   ``OPENBLAS_NUM_THREADS=2``, what the conftest settings avoid (stopped
   after ``--limit`` seconds; off unless ``--spinning``).
 
 Reports pytest's own "passed in" time and the wall time of the process.
 
-    python benchmarks/suite_time.py [--rounds 1] [--spinning] [--limit 600]
+    python benchmarks/suite_time.py [--rounds 1] [--spinning] [--by-file] [--no-serial]
+                                    [--limit 600] [--tag TAG]
 
-Writes benchmarks/results/suite_time.{json,txt}.  About 6 minutes a round.
+Writes benchmarks/results/suite_time.{json,txt} (``suite_time_TAG`` with
+``--tag TAG``).  About 2 minutes a run with two workers, 4 serially.
 """
 from __future__ import annotations
 
@@ -38,6 +43,7 @@ OUT = ROOT / "benchmarks" / "results"
 SETTINGS = {
     "default": ([], {}),
     "serial": (["-n", "0"], {}),
+    "two workers, by file": (["--dist", "loadfile"], {}),
     "two workers, spinning": ([], {"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}),
 }
 
@@ -63,9 +69,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--spinning", action="store_true")
+    ap.add_argument("--by-file", action="store_true")
+    ap.add_argument("--no-serial", action="store_true")
     ap.add_argument("--limit", type=float, default=600.0)
+    ap.add_argument("--tag", default="", help="results go to suite_time[_TAG].{json,txt}")
     a = ap.parse_args()
-    names = [n for n in SETTINGS if a.spinning or n != "two workers, spinning"]
+    names = [n for n in SETTINGS if (a.spinning or n != "two workers, spinning")
+             and (a.by_file or n != "two workers, by file") and not (a.no_serial and n == "serial")]
     rows = {n: [] for n in names}
     for _ in range(a.rounds):
         for n in names:
@@ -79,14 +89,15 @@ def main() -> None:
               "machine": f"{platform.node()} {platform.processor() or platform.machine()} "
                          f"{os.cpu_count()} cores",
               "python": sys.version.split()[0], "rows": rows}
-    (OUT / "suite_time.json").write_text(json.dumps(result, indent=1))
+    stem = "suite_time" + (f"_{a.tag}" if a.tag else "")
+    (OUT / f"{stem}.json").write_text(json.dumps(result, indent=1))
     lines = [f"# {result['date']}, {result['machine']}, empty Numba cache each run",
              "| setting | pytest time [s] | process wall [s] | summary |", "|---|---|---|---|"]
     for n in names:
         for r in rows[n]:
             p = "—" if r["pytest_s"] is None else f"{r['pytest_s']:.1f}"
             lines.append(f"| {n} | {p} | {r['wall_s']:.1f} | {r['summary']} |")
-    (OUT / "suite_time.txt").write_text("\n".join(lines) + "\n")
+    (OUT / f"{stem}.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
