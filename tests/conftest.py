@@ -63,9 +63,9 @@ def _share_the_compilation():
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if not worker.startswith("gw") or count < 2:
         return
-    shares = (_compile_threaded, _compile_serial)
-    for j, share in enumerate(shares):
-        if j % count == int(worker[2:]) % len(shares):
+    # share j goes to worker j; any further worker compiles as it goes
+    for j, share in enumerate((_compile_threaded, _compile_serial)):
+        if j % count == int(worker[2:]):
             share()
 
 
