@@ -273,14 +273,16 @@ def test_elastic_examples_agree_to_round_off(example, end):
 def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaults():
     """soil_half at 11 x 21 to 0.03 s (yielding from 0.017 s).  The two backends
     differ by their source integration; against the reference backend run
-    with tight source settings (substep limit 0.05, implicit rtol 1e-7) the
+    with tight source settings (substep limit 0.1, implicit rtol 1e-7) the
     compiled default is the more accurate."""
     path = ROOT / "examples" / "soil_half.toml"
     coarse = dict(nx=11, ny=21)
     tight_case = tsph.load_case(path)
     tight_case.numerics.backend = "reference"
     tight_case.numerics.source_coupling = "split"  # as _run's
-    tight_case.numerics.source_substep_limit = 0.05
+    # lambda h <= 0.1: 5.3e-5 of the peak stress from lambda h <= 0.05 here,
+    # a hundredth of the differences compared below
+    tight_case.numerics.source_substep_limit = 0.1
     tight_case.time.end = 0.03
     tight_case.geometry.nx, tight_case.geometry.ny = 11, 21
     old = source.IMPLICIT_RTOL

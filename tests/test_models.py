@@ -70,10 +70,12 @@ def test_driver_matches_an_independent_radau_reference(model, path):
     ("perzyna_cam_clay", 3)])
 def test_reference_driver_matches_the_radau_reference(model, index):
     """The NumPy sub-cycling of the reference backend (the ``taylor``
-    coupling's source integration) with lambda h <= 0.02."""
+    coupling's source integration) with lambda h <= 0.05.  Its error is
+    second order in lambda h: on the Cam-Clay path, 7.3e-8, 4.6e-7 and
+    1.8e-6 in stress at 0.02, 0.05 and 0.1."""
     _, prm, rate, t_end, stress0 = PATHS[model][index]
     err_s, err_q, ds = compare(model, FLOWS[model], prm, rate, t_end, 1000, stress0,
-                               backend="reference", substep_limit=0.02)
+                               backend="reference", substep_limit=0.05)
     assert ds.attrs["backend"] == "reference"
     assert err_s < 1e-6 and err_q < 1e-6, (err_s, err_q)
 
