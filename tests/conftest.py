@@ -23,23 +23,26 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 def _compile_threaded():
     """The main job's compiled code: the threaded elastic phases, the
-    threaded spurious-mode sums and the taylor source's loop with its
-    plane-stress ROS3P copy (about 26 s on an empty cache)."""
+    threaded spurious-mode sums and the taylor source's loop (about 23 s on
+    an empty cache; the loop last, when the other share has compiled the
+    plane-stress ROS3P copy it calls)."""
     import tsph_core as tsph
     from tsph_core import fused
 
-    fused._compiled_source(3, 2)
     sim = tsph.Simulation(tsph.load_case(ROOT / "examples" / "soil_elastic.toml"))
     sim.step(1)
     sim.spurious_energy()
+    fused._compiled_source(3, 2)
 
 
 def _compile_serial():
-    """The small scenes' serial phases, the general ROS3P, the split
-    coupling's relaxation loop and the material point (about 20 s)."""
+    """The plane-stress and the general ROS3P, the small scenes' serial
+    phases, the split coupling's relaxation loop and the material point
+    (about 23 s)."""
     import tsph_core as tsph
-    from tsph_core import pointwise
+    from tsph_core import fused, pointwise
 
+    pointwise.address(fused.SPECIALISED[3, 2], pointwise.RELAX_ONE_SIG)
     pointwise._relax_one_at()
     case = tsph.load_case(ROOT / "examples" / "bar_viscoplastic.toml")
     case.numerics.source_coupling = "split"
