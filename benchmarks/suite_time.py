@@ -59,10 +59,15 @@ def run(args: list[str], env: dict, limit: float) -> dict:
         except subprocess.TimeoutExpired:
             return {"wall_s": time.perf_counter() - t0, "pytest_s": None, "summary": "timed out"}
         wall = time.perf_counter() - t0
-    last = done.stdout.strip().splitlines()[-1]
+    lines = done.stdout.strip().splitlines()
+    last = lines[-1]
     m = re.search(r" in ([0-9.]+)s", last)
-    return {"wall_s": wall, "pytest_s": float(m.group(1)) if m else None, "summary": last,
-            "returncode": done.returncode}
+    row = {"wall_s": wall, "pytest_s": float(m.group(1)) if m else None, "summary": last,
+           "returncode": done.returncode}
+    if done.returncode:  # what failed, and how, for the record
+        row["failed"] = [ln for ln in lines if ln.startswith(("FAILED", "ERROR"))]
+        row["failure_lines"] = [ln for ln in lines if ln.startswith("E ")][:60]
+    return row
 
 
 def main() -> None:

@@ -307,6 +307,17 @@ def test_a_second_run_on_a_locked_output_is_refused(good_result, tmp_path, capsy
 LONG = edit(ELASTIC, "end = 0.2 ", "end = 50.0 ", "field_interval = 0.02", "field_interval = 0.002")
 
 
+def _unreadable(path):
+    """Why :func:`_snapshots` reads no snapshot at ``path``, for a failure message."""
+    if not path.exists():
+        return f"{path.name} does not exist"
+    try:
+        with netCDF4.Dataset(path) as nc:
+            return f"{path.name}: {len(nc['fields'].dimensions['time'])} field records"
+    except Exception as exc:  # noqa: BLE001 - reported, not handled
+        return f"{path.name}: {type(exc).__name__}: {exc}"
+
+
 def _snapshots(path):
     """Complete snapshots in a file being written, read with netCDF4 and
     closed at once (xarray's file cache would keep a handle opened while the
@@ -336,7 +347,10 @@ def test_a_signal_closes_the_file_as_interrupted_with_every_row(signum, code, go
         while _snapshots(partial) < 2 and time.monotonic() < deadline:
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.05)
-        assert _snapshots(partial) >= 2, "the run wrote fewer than two snapshots in 120 s"
+        if _snapshots(partial) < 2:
+            proc.kill()
+            pytest.fail(f"the run wrote fewer than two snapshots in 120 s ({_unreadable(partial)}); "
+                        f"its stderr: {proc.communicate()[1]}")
         assert main(["run", str(case), "-o", str(out), "--quiet"]) == 2
         assert "another run (pid" in capsys.readouterr().err
         proc.send_signal(signum)
@@ -364,7 +378,10 @@ def test_a_killed_run_leaves_the_good_result_and_no_lock_held(good_result, tmp_p
         while _snapshots(tsph.partial_path(out)) < 1 and time.monotonic() < deadline:
             assert proc.poll() is None
             time.sleep(0.05)
-        assert _snapshots(tsph.partial_path(out)) >= 1, "the run wrote no snapshot in 120 s"
+        if _snapshots(tsph.partial_path(out)) < 1:
+            proc.kill()
+            pytest.fail(f"the run wrote no snapshot in 120 s ({_unreadable(tsph.partial_path(out))}); "
+                        f"its stderr: {proc.communicate()[1]}")
     finally:
         proc.kill()
         proc.wait()
