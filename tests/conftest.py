@@ -40,10 +40,10 @@ def _compile_serial():
     phases, the split coupling's relaxation loop and the material point
     (about 23 s)."""
     import tsph_core as tsph
-    from tsph_core import fused, pointwise
+    from tsph_core import fused
 
-    pointwise.address(fused.SPECIALISED[3, 2], pointwise.RELAX_ONE_SIG)
-    pointwise._relax_one_at()
+    fused._ros3p_at((3, 2))
+    fused._ros3p_at(None)
     case = tsph.load_case(ROOT / "examples" / "bar_viscoplastic.toml")
     case.numerics.source_coupling = "split"
     sim = tsph.Simulation(case)

@@ -575,10 +575,8 @@ def source_in_step(relax_at, kernel_at, prm, stiffs, stiff_id, drive_stiff, comp
 
 _SOURCE_SIG = types.int64(_i, _v, types.float64[:, :, ::1], _i, _m, _m, _v, _m, _m, _m,
                           types.float64, types.float64, _m, types.int64, _v, _i)
-#: the compiled variants of :func:`source_in_step`, by ``(ns, nq)`` or None,
-#: and the one compiled function they share
+#: the compiled variants of :func:`source_in_step`, by ``(ns, nq)`` or None
 _COMPILED_SOURCE: dict = {}
-_SOURCE_LOOP: list = []
 #: stress components and state variables for which the per-particle ROS3P
 #: has a copy with those sizes as constants
 #: (:func:`tsph_core.pointwise.relax_one_plane_stress_2`)
@@ -610,14 +608,25 @@ def _compiled_source(ns=None, nq=None):
     the ROS3P copy it needs."""
     key = (ns, nq) if (ns, nq) in SPECIALISED else None
     if key not in _COMPILED_SOURCE:
-        if not _SOURCE_LOOP:
-            _SOURCE_LOOP.append(numba.njit(types.int64(_i, *_SOURCE_SIG.args), parallel=True,
-                                           cache=True)(source_in_step))
-        # the ROS3P functions are modules' globals, alive while their addresses are used
-        relax_at = (pointwise.address(SPECIALISED[key], pointwise.RELAX_ONE_SIG)
-                    if key is not None else pointwise._relax_one_at())
-        _COMPILED_SOURCE[key] = functools.partial(_SOURCE_LOOP[0], relax_at)
+        _COMPILED_SOURCE[key] = functools.partial(_source_loop(), _ros3p_at(key))
     return _COMPILED_SOURCE[key]
+
+
+@functools.cache
+def _source_loop():
+    """The one compilation of :func:`source_in_step` that every variant of
+    :func:`_compiled_source` calls."""
+    return numba.njit(types.int64(_i, *_SOURCE_SIG.args), parallel=True,
+                      cache=True)(source_in_step)
+
+
+def _ros3p_at(key):
+    """The :func:`~tsph_core.pointwise.address` of the ROS3P copy for ``key``
+    in :data:`SPECIALISED`, or of the general one for None.  The ROS3P
+    functions are modules' globals, alive while their addresses are used."""
+    if key is None:
+        return pointwise._relax_one_at()
+    return pointwise.address(SPECIALISED[key], pointwise.RELAX_ONE_SIG)
 
 
 @numba.njit(parallel=True, cache=True)

@@ -578,17 +578,13 @@ def _scratch(ns, nq):
             np.empty(k, dtype=np.int64))
 
 
+@functools.cache
 def _relax_one_at() -> np.ndarray:
     """:func:`relax_one`'s :func:`address`, taken (and the function compiled
     or loaded from the cache) on first use.  The compiled callers below take
     it, and call ROS3P through it rather than linking in its code
     (:func:`function_at`)."""
-    if not _RELAX_ONE_AT:
-        _RELAX_ONE_AT.append(address(relax_one, RELAX_ONE_SIG))
-    return _RELAX_ONE_AT[0]
-
-
-_RELAX_ONE_AT: list = []
+    return address(relax_one, RELAX_ONE_SIG)
 
 
 def relax_point(kernel, prm, stiff, drive, y, ns, nq, tau, rtol, floor):
