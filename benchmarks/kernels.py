@@ -57,12 +57,15 @@ def per_call(f, repeat):
 def phases(sim):
     ig, r, dt = sim.integrator, sim.real, sim.dt
     rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
-    u, uh, g2, a, b, d, sv, rate_v = ig._bufs
+    u, uh, g2, a, b, d, sv, rate_v, acc = ig._bufs
     f_half = ig._slots_half.values(0.5 * dt)
+    f_now, f_rate = ig._predictor_data(0.0, dt)
     rho = 1.0 / ig.density
     return {
         "half_step": lambda: fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt,
-                                             r.velocity, r.stress, uh, sv, rate_v),
+                                             ig._lw, r.velocity, r.stress, uh, sv, rate_v),
+        "predict": lambda: fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._closure,
+                                         f_now, *ig._impose, f_rate, rho, dt, sv, g2, acc, uh),
         "gradients": lambda: fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, f_half, uh, g2),
         "roundtrip": lambda: fused._roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b),
         # the step itself flushes nothing here: the random fields are all normal
@@ -75,7 +78,7 @@ def phases(sim):
 def main():
     rows, lines = [], []
     head = (f"{'real':>8} {'threads':>7} " + " ".join(f"{k:>13}" for k in
-            ("half_step", "gradients", "roundtrip", "elastic_step")) + "   [ns/particle]"
+            ("half_step", "predict", "gradients", "roundtrip", "elastic_step")) + "   [ns/particle]"
             + f"  {'spurious [us]':>13}")
     print(head)
     lines.append(head)
@@ -89,7 +92,7 @@ def main():
             rows.append({"real": nr, "threads": threads, **{k: v for k, v in cost.items()}})
             line = (f"{nr:>8} {threads:>7} " + " ".join(
                 f"{cost[k] / nr * 1e9:>13.1f}" for k in
-                ("half_step", "gradients", "roundtrip", "elastic_step"))
+                ("half_step", "predict", "gradients", "roundtrip", "elastic_step"))
                 + f"{'':>18}{cost['spurious'] * 1e6:>13.1f}")
             print(line, flush=True)
             lines.append(line)

@@ -175,7 +175,7 @@ def main():
         sim = scene(n)
         ig, r, dt = sim.integrator, sim.real, sim.dt
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
-        u, uh, g2, a, b, d, sv, rate_v = ig._bufs
+        u, uh, g2, a, b, d, sv, rate_v, _ = ig._bufs
         trv = template(rv_ptr, rv_idx, rv_w, rv_g)
         tvr = template(vr_ptr, vr_idx, vr_w, vr_g)
         rho = 1.0 / ig.density
@@ -185,7 +185,8 @@ def main():
         u_in[:, :2], u_in[:, 2:] = r.velocity, r.stress
 
         def csr_step():
-            fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt, r.velocity,
+            # the seed's predictor (lw = 1), which the stencil copy computes
+            fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt, 1.0, r.velocity,
                             r.stress, uh, sv, rate_v)
 
         def st_step():

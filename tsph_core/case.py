@@ -136,6 +136,18 @@ class Numerics(_Strict):
         description="close step-2 boundary gradients with the prescribed values; "
         "turn off only to study the unclosed scheme, which is unstable in 2D",
     )
+    predictor: Literal["auto", "closed", "seed"] = Field(
+        default="auto",
+        description="the acceleration a in step 1's velocity predictor v_half = N_rv v + "
+        "dt/2 a: 'closed' takes the real particles' acceleration, the step-2 divergence of "
+        "the interpolated stress with the boundary closure (a prescribed velocity: its "
+        "prescribed rate), interpolated to the virtual particles; 'seed' the divergence of "
+        "the real stresses at the virtual particles (seed eq. 10); 'auto' (default): closed, "
+        "or seed with the hourglass control, with which closed is unstable (a 9 x 9 lattice "
+        "at cfl 0.5 grows by 1e-6 to 9e-4 a step). Next to a clamped/free corner the seed's predictor gives the "
+        "virtual particles a velocity the real ones do not have; closed takes about 40 % off "
+        "the elastic half sample's error against finite elements (docs/numerics.md)",
+    )
     source_substep_limit: Real = Field(
         default=1.0, gt=0, le=1.5,
         description="largest lambda*h of one explicit source substep, lambda the local "
@@ -291,6 +303,10 @@ class Case(_Strict):
         if bar and (self.initial.stress.xy or (self.initial.stress.yy and not lateral)):
             raise ValueError("initial.stress: a bar has only the component xx (and yy, the "
                              "lateral stress, in uniaxial strain)")
+        if self.numerics.hourglass and self.numerics.predictor == "closed":
+            raise ValueError("numerics.predictor: 'closed' is unstable with the hourglass "
+                             "control (numerics.hourglass > 0); use 'seed' or 'auto' "
+                             "(docs/numerics.md, \"The step-1 predictor\")")
         if bar and self.numerics.hourglass:
             raise ValueError("numerics.hourglass: the hourglass control is for 2D lattices "
                              "(a bar has no corner modes, and in 1D it is unstable at cfl "

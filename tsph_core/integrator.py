@@ -93,6 +93,8 @@ class StepOptions:
     #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`, the case file's
     #: ``[numerics] hourglass``); 0 is off
     hourglass: float = 0.0
+    #: step 1's velocity predictor: "closed" or "seed" (:meth:`TaylorIntegrator._acceleration`)
+    predictor: str = "closed"
 
 
 class TaylorIntegrator:
@@ -255,7 +257,10 @@ class TaylorIntegrator:
         # step 1: real (t^n) -> virtual (t^{n+1/2}); seed eqs. 10, 12
         u_v = sc.rv.interpolate(u)
         g = sc.rv.gradient(u)
-        v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
+        if self.numerics.predictor == "seed":
+            v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
+        else:
+            v_half = u_v[:, :dim] + (0.5 * dt) * sc.rv.interpolate(self._acceleration(t, dt, u_v))
         rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
@@ -290,6 +295,30 @@ class TaylorIntegrator:
             self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (value ** 2 - v ** 2))
             velocity[vc.indices, vc.component] = value
         self.boundary.impose(t + dt, velocity, stress)
+
+    def _acceleration(self, t, dt, u_v):
+        """The real particles' acceleration at t^n that step 1's closed predictor
+        interpolates: ``a = div(G_vr (N_rv sigma)) / rho``, step 2's momentum
+        balance of the interpolated stress, with the boundary closure's
+        prescribed tractions at t^n; a prescribed velocity component takes
+        its prescribed rate over the half step, ``(vbar(t + dt/2) -
+        vbar(t)) / (dt/2)``, so that ``v + dt/2 a`` is its value at
+        t^{n+1/2}.
+
+        The seed's predictor, ``div(G_rv sigma) / rho`` at the virtual
+        particles, is the same to second order for a smooth field.  Next to a
+        clamped/free corner it is not: the stress the real particles carry
+        there is in equilibrium under step 2's divergence, not under step
+        1's, and the difference gives the virtual particles, every step, a
+        velocity that the real particles do not have and the stress sees
+        (docs/numerics.md, "The step-1 predictor")."""
+        g = self.scene.vr.gradient(u_v)
+        if self.numerics.boundary_closure:
+            self.boundary.closed_gradient(t, u_v, g)
+        a = stress_divergence(g[:, self.dim:]) / self.density
+        for vc in self.boundary.velocity:  # in order: later constraints win, as in impose
+            a[vc.indices, vc.component] = (vc.value(t + 0.5 * dt) - vc.value(t)) / (0.5 * dt)
+        return a
 
     # -- the viscoplastic source (tsph_core/source.py) ------------------------
     def _predict_source(self, s_interp, q_interp, rate, s_half, tau):

@@ -160,6 +160,11 @@ class Simulation:
         if coupling == "auto":
             coupling = "taylor" if pointwise.has_kernel(self.model) else "split"
         self.source_coupling = coupling if self.model.has_source else "none"
+        #: step 1's predictor, ``[numerics] predictor`` with "auto" resolved:
+        #: closed, or seed with the hourglass control
+        self.predictor = num.predictor
+        if self.predictor == "auto":
+            self.predictor = "seed" if num.hourglass else "closed"
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
@@ -167,7 +172,7 @@ class Simulation:
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
                      source_coupling=coupling,
-                     hourglass=num.hourglass),
+                     hourglass=num.hourglass, predictor=self.predictor),
         )
         n = self.scene.real.n
         s0 = case.initial.stress
