@@ -126,11 +126,12 @@ def audit(coupling, overrides, pull):
             rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
             u, uh, g2, a, b, d, sv, rate_v, acc = ig._bufs
             fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, 1.0 / ig.density, dt,
-                            ig._lw, velocity, stress, uh, sv, rate_v)
-            if not ig._lw:
+                            velocity, stress, uh, sv, rate_v)
+            if ig._predictor[0].size:
                 f_now, f_rate = ig._predictor_data(t, dt)
-                fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._closure, f_now,
-                              *ig._impose, f_rate, 1.0 / ig.density, dt, sv, g2, acc, uh)
+                fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._predictor,
+                              *ig._closure, f_now, *ig._impose, f_rate, 1.0 / ig.density, dt,
+                              velocity, sv, g2, acc, uh)
             fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure,
                             ig._slots_half.values(t + 0.5 * dt), uh, g2)
             fused.advance(ig.elastic, 1.0 / ig.density, dt, g2, velocity, stress, u,

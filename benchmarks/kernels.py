@@ -63,9 +63,10 @@ def phases(sim):
     rho = 1.0 / ig.density
     return {
         "half_step": lambda: fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt,
-                                             ig._lw, r.velocity, r.stress, uh, sv, rate_v),
-        "predict": lambda: fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._closure,
-                                         f_now, *ig._impose, f_rate, rho, dt, sv, g2, acc, uh),
+                                             r.velocity, r.stress, uh, sv, rate_v),
+        "predict": lambda: fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g,
+                                         *ig._predictor, *ig._closure, f_now, *ig._impose, f_rate,
+                                         rho, dt, r.velocity, sv, g2, acc, uh),
         "gradients": lambda: fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, f_half, uh, g2),
         "roundtrip": lambda: fused._roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b),
         # the step itself flushes nothing here: the random fields are all normal

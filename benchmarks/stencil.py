@@ -185,8 +185,7 @@ def main():
         u_in[:, :2], u_in[:, 2:] = r.velocity, r.stress
 
         def csr_step():
-            # the seed's predictor (lw = 1), which the stencil copy computes
-            fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt, 1.0, r.velocity,
+            fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, ig.elastic, rho, dt, r.velocity,
                             r.stress, uh, sv, rate_v)
 
         def st_step():

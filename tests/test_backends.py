@@ -388,3 +388,31 @@ def test_the_step_flushes_subnormal_values_and_keeps_nan():
     r.velocity[7, 1] = np.nan
     with pytest.raises(tsph.NumericalFailure, match="velocity"):
         sim.step(1)
+
+
+def test_the_closed_predictor_acts_next_to_traction_sides_only():
+    """``[numerics] predictor = "closed"`` (tsph_core.boundary.predictor_cells):
+    the virtual particles whose step-1 support holds a particle of a side with
+    a prescribed traction, and no others; none in a box with every side fixed,
+    where the step is the seed's to the last bit."""
+    from setups import boundary_set, elastic_case
+    from tsph_core.boundary import predictor_cells
+
+    sim = tsph.Simulation(tsph.load_case(ROOT / "examples" / "soil_elastic.toml"))
+    cells = predictor_cells(sim.scene, sim.boundary)
+    xv = sim.scene.virtual.x
+    d = sim.scene.spacing
+    # free right side x = 0.5 and symmetry left side x = 0 (shear traction):
+    # the two cell columns next to each, support 2h = 2 spacings
+    near = (xv[:, 0] < 2 * d) | (xv[:, 0] > 0.5 - 2 * d)
+    assert set(cells) == set(np.flatnonzero(near))
+    runs = []
+    for predictor in ("closed", "seed"):
+        case = elastic_case(2, boundary_set("fixed", 2), n=9, predictor=predictor)
+        s = tsph.Simulation(case)
+        rng = np.random.default_rng(3)
+        s.real.velocity[:] = rng.normal(size=s.real.velocity.shape)
+        s.step(20)
+        runs.append(s.real.velocity.copy())
+    assert predictor_cells(s.scene, s.boundary).size == 0
+    assert np.array_equal(runs[0], runs[1])

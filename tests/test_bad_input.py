@@ -50,6 +50,9 @@ CASES = {
     "duplicate probe names": (edit('name = "top_corner"', 'name = "centre"'), "probe names must be unique"),
     "unknown top-level key": (GOOD + "\n[solver]\nfast = true\n", "solver: Extra inputs are not permitted"),
     "bad h_factor": (GOOD + "\n[numerics]\nh_factor = 0.1\n", "numerics.h_factor"),
+    "closed predictor with the hourglass control": (
+        GOOD + '\n[numerics]\nhourglass = 1.0\npredictor = "closed"\n',
+        "numerics.predictor: 'closed' is unstable with the hourglass control"),
 }
 
 

@@ -71,12 +71,12 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
     dim, eps = sc.dim, ig.numerics.filter_eps
     rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = ig._ops
     u, uh, g2, a, b, d, sv, rate_v, acc = ig._bufs
-    fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, sim.elastic, 1.0 / sim.density, dt, ig._lw,
+    fused.half_step(rv_ptr, rv_idx, rv_w, rv_g, sim.elastic, 1.0 / sim.density, dt,
                     r.velocity, r.stress, uh, sv, rate_v)
-    assert ig._lw == 0.0  # the closed predictor, the default
+    assert ig._predictor[0].size  # the closed predictor, the default, at the free sides
     f_now, f_rate = ig._predictor_data(0.0, dt)
-    fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._closure, f_now, *ig._impose,
-                  f_rate, 1.0 / sim.density, dt, sv, g2, acc, uh)
+    fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._predictor, *ig._closure,
+                  f_now, *ig._impose, f_rate, 1.0 / sim.density, dt, r.velocity, sv, g2, acc, uh)
     fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, ig._slots_half.values(0.5 * dt), uh, g2)
     fused.advance(sim.elastic, 1.0 / sim.density, dt, g2, r.velocity, r.stress, u,
                   ig.strain_rate)

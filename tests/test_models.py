@@ -360,13 +360,17 @@ def test_mild_source_reduces_to_the_plain_two_step_update():
     ep, qd = PerzynaVonMises.source(prm, uv[:, 2:], qv)
     s_half = uv[:, 2:] + 0.5 * dt * (strain_rate(g[:, :2]) - ep) @ D.T
     q_half = qv + 0.5 * dt * qd
-    # the closed predictor (the default): the step-2 divergence of the
-    # interpolated stress, with the free sides' closure at t = 0, back to the
-    # virtual particles (no side has a prescribed velocity)
+    v_half = uv[:, :2] + 0.5 * dt / sim.density * stress_divergence(g[:, 2:])
+    # the closed predictor (the default) next to the free sides: the step-2
+    # divergence of the interpolated stress, with the sides' closure at t = 0,
+    # back to the virtual particles (no side has a prescribed velocity)
+    from tsph_core.boundary import predictor_cells
+    cells = predictor_cells(sc, sim.boundary)
+    assert 0 < cells.size < sc.virtual.n
     g0 = sc.vr.gradient(uv)
     sim.boundary.closed_gradient(0.0, uv, g0)
     a = stress_divergence(g0[:, 2:]) / sim.density
-    v_half = uv[:, :2] + 0.5 * dt * sc.rv.interpolate(a)
+    v_half[cells] = (uv[:, :2] + 0.5 * dt * sc.rv.interpolate(a))[cells]
     g2 = sc.vr.gradient(np.concatenate([v_half, s_half], 1))
     sim.boundary.closed_gradient(0.5 * dt, np.concatenate([v_half, s_half], 1), g2)
     ep2, qd2 = PerzynaVonMises.source(prm, s_half, q_half)

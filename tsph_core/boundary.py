@@ -229,3 +229,22 @@ def _zero(t: float) -> float:
 def is_free(tc: TractionConstraint) -> bool:
     """True for a traction-free component (one the case did not prescribe)."""
     return tc.value is _zero
+
+
+def predictor_cells(scene: Scene, boundary: BoundaryConditions) -> np.ndarray:
+    """The virtual particles whose step-1 support holds a particle of a side
+    with a prescribed traction component (free, symmetry or loaded): where
+    step 1's closed predictor replaces the seed's
+    (:meth:`tsph_core.integrator.TaylorIntegrator._step1_velocity`).
+
+    There step 1's divergence of the real stresses is a fit that ignores the
+    prescribed traction, as step 2's was before the closure; everywhere else
+    the two predictors agree to second order and the seed's is kept, with
+    its stability (docs/numerics.md, "The step-1 predictor")."""
+    held = np.zeros(scene.real.n, dtype=bool)
+    for tc in boundary.traction:
+        held[tc.indices] = True
+    rv = scene.rv
+    hits = np.add.reduceat(held[rv.indices].astype(np.int64), rv.indptr[:-1]) \
+        if rv.indices.size else np.zeros(rv.n_target, dtype=np.int64)
+    return np.flatnonzero(hits > 0).astype(np.int64)

@@ -40,7 +40,7 @@ import numpy as np
 from numba import prange, types
 
 from . import pointwise, source
-from .boundary import is_free
+from .boundary import is_free, predictor_cells
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
                         _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _relax_at,
@@ -142,8 +142,8 @@ DRIVEN_SPLIT = 8
 @numba.njit(cache=True)
 def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                  cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
-                 im_part, im_col, im_slot, im_sign, f_end, f_now, f_rate,
-                 D, inv_rho, dt, eps, lw, velocity, stress, displacement, strain, strain_rate,
+                 im_part, im_col, im_slot, im_sign, f_end, cells, reals, f_now, f_rate,
+                 D, inv_rho, dt, eps, velocity, stress, displacement, strain, strain_rate,
                  u, uh, g2, a, b, d, sv, rate_v, acc, volume, C, channels, per):
     """One elastic two-step update with closure, filter and imposition, in place.
 
@@ -151,9 +151,10 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
 
         v_half = N_rv v + dt/2 a,   s_half = N_rv s + dt/2 D eps(G_rv v)
 
-    with ``a = div(G_rv sigma) / rho`` (``lw = 1``, the seed's predictor) or
-    ``N_rv`` of the real particles' acceleration (``lw = 0``, the closed
-    predictor: :func:`predict`, with ``f_now`` and ``f_rate``).
+    with ``a = div(G_rv sigma) / rho`` (the seed's predictor), except at
+    the virtual particles ``cells`` next to a traction side, where the closed
+    predictor takes ``N_rv`` of the real particles' acceleration
+    (:func:`predict`, with ``reals``, ``f_now`` and ``f_rate``).
 
     Step 2 (seed eqs. 11, 13) at each real particle::
 
@@ -171,11 +172,11 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     The phases are the functions below, which the taylor coupling
     (:meth:`CompiledIntegrator._taylor`) interleaves with the source.
     """
-    half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, lw, velocity, stress, uh, sv, rate_v)
-    if lw == 0.0:
-        predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src,
-                cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign, f_rate, inv_rho, dt,
-                sv, g2, acc, uh)
+    half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
+    if cells.size:
+        predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl_comp,
+                cl_ptr, cl_src, cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign,
+                f_rate, inv_rho, dt, velocity, sv, g2, acc, uh)
     gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
               uh, g2)
     advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate)
@@ -185,13 +186,12 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
 
 
 @numba.njit(parallel=True, cache=True)
-def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, lw, velocity, stress, uh, sv, rate_v):
+def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v):
     """Step 1, real (t^n) -> virtual (t^{n+1/2}): ``uh`` as in :func:`elastic_step`,
     and the interpolated stress ``sv = N_rv s`` and the strain rate ``rate_v
-    = eps(G_rv v)`` kept for the source of the taylor coupling.  The seed's
-    acceleration ``div(G_rv s) / rho`` enters the velocity with the weight
-    ``lw``: 1 for ``predictor = "seed"``, 0 for "closed", whose acceleration
-    :func:`predict` adds.  One parallel
+    = eps(G_rv v)`` kept for the source of the taylor coupling; the velocity
+    with the seed's predictor, which :func:`predict` replaces next to the
+    traction sides.  One parallel
     loop: each costs about 1 s to compile (docs/benchmarks.md,
     "Compilation"), and the copy of the fields into ``u`` that had a loop of
     its own here is made in :func:`advance`."""
@@ -233,8 +233,8 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, lw, velocity, stress, 
                 syy_y += sy * gy
                 sxy_x += sxy * gx
                 sxy_y += sxy * gy
-            uh[j, 0] = v0 + lw * 0.5 * dt * inv_rho * (sxx_x + sxy_y)
-            uh[j, 1] = v1 + lw * 0.5 * dt * inv_rho * (sxy_x + syy_y)
+            uh[j, 0] = v0 + 0.5 * dt * inv_rho * (sxx_x + sxy_y)
+            uh[j, 1] = v1 + 0.5 * dt * inv_rho * (sxy_x + syy_y)
             uh[j, 2] = s0
             uh[j, 3] = s1
             uh[j, 4] = s2
@@ -261,7 +261,7 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, lw, velocity, stress, 
             for k in range(lo, hi):
                 gv += velocity[rv_idx[k], 0] * rv_g[k, 0]
                 gs += stress[rv_idx[k], 0] * rv_g[k, 0]
-            uh[j, 0] += lw * 0.5 * dt * inv_rho * gs
+            uh[j, 0] += 0.5 * dt * inv_rho * gs
             rate_v[j, 0] = gv
             if ns == 2:  # the lateral strain of uniaxial strain
                 rate_v[j, 1] = 0.0
@@ -274,24 +274,24 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, lw, velocity, stress, 
 
 
 @numba.njit(parallel=True, cache=True)
-def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad,
-            cl_slot, f_now, im_part, im_col, im_slot, im_sign, f_rate, inv_rho, dt, sv, g2, acc,
-            uh):
-    """Step 1's closed predictor (``[numerics] predictor = "closed"``;
-    :meth:`tsph_core.integrator.TaylorIntegrator._acceleration`): the real
-    particles' acceleration ``acc = div(G_vr sv) / rho`` from the
-    interpolated stress ``sv = N_rv s`` (:func:`half_step`), with the
-    closure's prescribed stresses at t^n (``f_now``, slots as ``f_half``'s),
-    and each prescribed velocity's rate over the half step (``f_rate``, slots
-    as ``f_end``'s) in order; then ``uh[:, :dim] += dt/2 N_rv acc``.  The
-    stress gradients go through ``g2``'s stress rows, which
-    :func:`gradients` overwrites next.  Two parallel loops; the closure, the
-    divergence and the constraints are serial (a few hundred entries, and one
-    pass over the real particles)."""
-    nr, dim = acc.shape
-    ns = sv.shape[1]
-    nv = rv_ptr.size - 1
-    for i in prange(nr):
+def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl_comp, cl_ptr,
+            cl_src, cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign, f_rate, inv_rho,
+            dt, velocity, sv, g2, acc, uh):
+    """Step 1's closed predictor at the virtual particles ``cells`` next to a
+    traction side (``[numerics] predictor = "closed"``;
+    :meth:`tsph_core.integrator.TaylorIntegrator._step1_velocity`):
+    ``uh[j, :dim] = N_rv (v + dt/2 acc)`` with the real particles'
+    acceleration ``acc = div(G_vr sv) / rho`` from the interpolated stress
+    ``sv = N_rv s`` (:func:`half_step`), closed with the prescribed stresses
+    at t^n (``f_now``, slots as ``f_half``'s); a prescribed velocity takes
+    its rate over the half step (``f_rate``, slots as ``f_end``'s), in
+    order.  ``reals`` are the real particles in the cells' supports, where
+    ``acc`` is needed.  The stress gradients go through ``g2``'s stress
+    rows, which :func:`gradients` overwrites next.  Two parallel loops; the
+    closure, the divergence and the constraints are serial."""
+    dim = acc.shape[1]
+    for r in prange(reals.size):
+        i = reals[r]
         lo, hi = vr_ptr[i], vr_ptr[i + 1]
         if dim == 2:
             xx_x = xx_y = yy_x = yy_y = xy_x = xy_y = 0.0
@@ -331,7 +331,8 @@ def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr,
             f = sv[src, c - dim] if src >= 0 else f_now[cl_slot[-1 - src]]
             for e in range(dim):
                 g2[i, c, e] += f * cl_grad[k, e]
-    for i in range(nr):
+    for r in range(reals.size):
+        i = reals[r]
         if dim == 2:
             acc[i, 0] = inv_rho * (g2[i, 2, 0] + g2[i, 4, 1])
             acc[i, 1] = inv_rho * (g2[i, 4, 0] + g2[i, 3, 1])
@@ -340,13 +341,16 @@ def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr,
     for q in range(im_part.size):
         if im_col[q] < dim:
             acc[im_part[q], im_col[q]] = im_sign[q] * f_rate[im_slot[q]]
-    for j in prange(nv):
+    for m in prange(cells.size):
+        j = cells[m]
         lo, hi = rv_ptr[j], rv_ptr[j + 1]
         for c in range(dim):
+            v = 0.0
             a = 0.0
             for k in range(lo, hi):
+                v += rv_w[k] * velocity[rv_idx[k], c]
                 a += rv_w[k] * acc[rv_idx[k], c]
-            uh[j, c] += 0.5 * dt * a
+            uh[j, c] = v + 0.5 * dt * a
 
 
 @numba.njit(parallel=True, cache=True)
@@ -991,8 +995,12 @@ class CompiledIntegrator:
         self._bufs = (np.zeros((nr, nc)), np.zeros((nv, nc)), np.zeros((nr, nc, dim)),
                       np.zeros((nv, nc)), np.zeros((nr, nc)), np.zeros((nr, nc)),
                       np.zeros((nv, ns)), np.zeros((nv, ns)), np.zeros((nr, dim)))
-        #: weight of the seed's step-1 acceleration (:func:`half_step`)
-        self._lw = 1.0 if self.numerics.predictor == "seed" else 0.0
+        #: the virtual particles of the closed predictor and the real ones
+        #: in their supports (:func:`predict`); empty for the seed's
+        cells = predictor_cells(scene, boundary) if self.numerics.predictor == "closed" else \
+            np.zeros(0, dtype=np.int64)
+        rows = [scene.rv.indices[scene.rv.indptr[j]:scene.rv.indptr[j + 1]] for j in cells]
+        self._predictor = (cells, np.unique(np.concatenate(rows)) if rows else cells)
         self._no_data = np.zeros(1)
         self._ops = tuple(np.ascontiguousarray(x) for op in (scene.rv, scene.vr)
                           for x in (op.indptr, op.indices, op.interp, op.grad))
@@ -1149,7 +1157,7 @@ class CompiledIntegrator:
         """``(f_now, f_rate)`` of :func:`predict`: the closure's prescribed values
         at t and the constraints' rates over the half step (zeros, unused, for
         the seed's predictor)."""
-        if self._lw:
+        if not self._predictor[0].size:
             return self._no_data, self._no_data
         end = self._slots_end
         return (self._slots_half.values(t),
@@ -1158,8 +1166,8 @@ class CompiledIntegrator:
     def _elastic(self, t, dt, velocity, stress, displacement, strain):
         self.phases.elastic_step(
             *self._ops, *self._closure, self._slots_half.values(t + 0.5 * dt), *self._impose,
-            self._slots_end.values(t + dt), *self._predictor_data(t, dt), self.elastic,
-            1.0 / self.density, dt, self.numerics.filter_eps, self._lw, velocity, stress,
+            self._slots_end.values(t + dt), *self._predictor, *self._predictor_data(t, dt),
+            self.elastic, 1.0 / self.density, dt, self.numerics.filter_eps, velocity, stress,
             displacement, strain, self.strain_rate, *self._bufs, self.scene.real.volume,
             self.compliance, self.channels, self._per)
 
@@ -1174,12 +1182,12 @@ class CompiledIntegrator:
         ph = self.phases
         if self._loaded:
             self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
-        ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, self._lw, velocity, stress, uh, sv,
-                     rate_v)
-        if not self._lw:
+        ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
+        if self._predictor[0].size:
             f_now, f_rate = self._predictor_data(t, dt)
-            ph.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *self._closure, f_now,
-                       *self._impose, f_rate, inv_rho, dt, sv, g2, acc, uh)
+            ph.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *self._predictor,
+                       *self._closure, f_now, *self._impose, f_rate, inv_rho, dt, velocity, sv,
+                       g2, acc, uh)
         integrate = _compiled_source(stress.shape[1], state.shape[1])
         q_half = self._q_half
         ph._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)

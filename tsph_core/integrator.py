@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import energy, source
-from .boundary import BoundaryConditions
+from .boundary import BoundaryConditions, predictor_cells
 from .operators import csr_max
 from .scene import Scene
 
@@ -139,6 +139,8 @@ class TaylorIntegrator:
         self.strain_rate = np.zeros((scene.real.n, elastic.shape[0]))
         #: held-stress pattern -> its reduced stiffness (held_stiffness), built once
         self._held: dict[bytes, np.ndarray] = {}
+        #: the virtual particles of the closed step-1 predictor (built on first use)
+        self._cells = None
         #: P-wave speed [m/s], the scale of the hourglass stiffness
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
         from . import hourglass  # scipy.sparse: imported by the backends that build it
@@ -257,10 +259,7 @@ class TaylorIntegrator:
         # step 1: real (t^n) -> virtual (t^{n+1/2}); seed eqs. 10, 12
         u_v = sc.rv.interpolate(u)
         g = sc.rv.gradient(u)
-        if self.numerics.predictor == "seed":
-            v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
-        else:
-            v_half = u_v[:, :dim] + (0.5 * dt) * sc.rv.interpolate(self._acceleration(t, dt, u_v))
+        v_half = self._step1_velocity(t, dt, u_v, g)
         rate = strain_rate(g[:, :dim], self.elastic.shape[0])
         s_half = u_v[:, dim:] + 0.5 * dt * rate @ self.elastic.T
         state_half = None
@@ -296,29 +295,40 @@ class TaylorIntegrator:
             velocity[vc.indices, vc.component] = value
         self.boundary.impose(t + dt, velocity, stress)
 
-    def _acceleration(self, t, dt, u_v):
-        """The real particles' acceleration at t^n that step 1's closed predictor
-        interpolates: ``a = div(G_vr (N_rv sigma)) / rho``, step 2's momentum
-        balance of the interpolated stress, with the boundary closure's
-        prescribed tractions at t^n; a prescribed velocity component takes
-        its prescribed rate over the half step, ``(vbar(t + dt/2) -
-        vbar(t)) / (dt/2)``, so that ``v + dt/2 a`` is its value at
-        t^{n+1/2}.
+    def _step1_velocity(self, t, dt, u_v, g):
+        """Step 1's velocity predictor ``v_half = N_rv v + dt/2 a`` from the
+        interpolated fields ``u_v`` and step 1's gradients ``g``.
 
-        The seed's predictor, ``div(G_rv sigma) / rho`` at the virtual
-        particles, is the same to second order for a smooth field.  Next to a
-        clamped/free corner it is not: the stress the real particles carry
-        there is in equilibrium under step 2's divergence, not under step
-        1's, and the difference gives the virtual particles, every step, a
-        velocity that the real particles do not have and the stress sees
-        (docs/numerics.md, "The step-1 predictor")."""
-        g = self.scene.vr.gradient(u_v)
-        if self.numerics.boundary_closure:
-            self.boundary.closed_gradient(t, u_v, g)
-        a = stress_divergence(g[:, self.dim:]) / self.density
-        for vc in self.boundary.velocity:  # in order: later constraints win, as in impose
-            a[vc.indices, vc.component] = (vc.value(t + 0.5 * dt) - vc.value(t)) / (0.5 * dt)
-        return a
+        The seed's acceleration is ``a = div(G_rv sigma) / rho`` (seed eq.
+        10).  With ``predictor = "closed"``, at the virtual particles next
+        to a traction side (:func:`tsph_core.boundary.predictor_cells`) it is
+        instead ``N_rv`` of the real particles' acceleration,
+        ``div(G_vr (N_rv sigma)) / rho``: step 2's momentum balance of the
+        interpolated stress, closed with the prescribed tractions at t^n, a
+        prescribed velocity component taking its rate over the half step,
+        ``(vbar(t + dt/2) - vbar(t)) / (dt/2)``, so that ``v + dt/2 a`` is
+        its value at t^{n+1/2}.  The two agree to second order for a
+        smooth field.  Next to a clamped/free corner they do not: the stress
+        the real particles carry there is in equilibrium under step 2's
+        closed divergence, not under step 1's, and the seed's gives the
+        virtual particles, every step, a velocity that the real particles do
+        not have and the stress sees (docs/numerics.md, "The step-1
+        predictor")."""
+        dim = self.dim
+        v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
+        if self._cells is None:
+            self._cells = (predictor_cells(self.scene, self.boundary)
+                           if self.numerics.predictor == "closed" else np.zeros(0, dtype=int))
+        if self._cells.size:
+            gr = self.scene.vr.gradient(u_v)
+            if self.numerics.boundary_closure:
+                self.boundary.closed_gradient(t, u_v, gr)
+            a = stress_divergence(gr[:, dim:]) / self.density
+            for vc in self.boundary.velocity:  # in order: later ones win, as in impose
+                a[vc.indices, vc.component] = (vc.value(t + 0.5 * dt) - vc.value(t)) / (0.5 * dt)
+            closed = u_v[:, :dim] + 0.5 * dt * self.scene.rv.interpolate(a)
+            v_half[self._cells] = closed[self._cells]
+        return v_half
 
     # -- the viscoplastic source (tsph_core/source.py) ------------------------
     def _predict_source(self, s_interp, q_interp, rate, s_half, tau):
