@@ -2,9 +2,6 @@
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import jsonschema
@@ -17,6 +14,8 @@ import xarray as xr
 import tsph_core as tsph
 from tsph_core import scene
 from tsph_core.cli import main
+
+from long_run import Run
 
 ROOT = Path(__file__).parents[1]
 #: the example case files; examples/sweep_*.toml are sweep files (tests/test_sweeps.py)
@@ -83,16 +82,6 @@ def test_round_trip(tmp_path):
     np.testing.assert_allclose(fields["velocity_y"].isel(time=-1).values[top], -0.2)
 
 
-def _snapshots(path):
-    """Complete snapshots in the file (a record's time is written after its data)."""
-    try:
-        with netCDF4.Dataset(path) as nc:
-            t = np.ma.filled(nc["fields"]["time"][:], np.nan)
-            return int(np.sum(np.isfinite(t) & (np.abs(t) < 1e30)))
-    except (OSError, IndexError, KeyError, RuntimeError):  # not created yet
-        return 0
-
-
 def test_killed_run_leaves_a_readable_file(tmp_path):
     case = tmp_path / "long.toml"
     text = (ROOT / "examples" / "soil_elastic.toml").read_text()
@@ -100,21 +89,14 @@ def test_killed_run_leaves_a_readable_file(tmp_path):
                                                               "field_interval = 0.002")
     case.write_text(text)
     target = tmp_path / "long.nc"
-    out = tsph.partial_path(target)  # where a run writes until it completes
-    proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case), "-o",
-                             str(target), "--quiet"], stderr=subprocess.PIPE)
+    run = Run(case, target, tmp_path)
+    out = run.partial  # where a run writes until it completes
     try:
-        deadline = time.monotonic() + 120
-        while _snapshots(out) < 3 and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read().decode()
-            time.sleep(0.05)
-        seen = _snapshots(out)
-        assert seen >= 3
+        seen = run.wait_for(3)
+        os.kill(run.proc.pid, signal.SIGKILL)
     finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+        run.close()
+    assert run.proc.returncode == -signal.SIGKILL
     assert not target.exists()
     # a kill inside a record's write leaves that one record without a time;
     # open_result leaves it out and keeps every complete one

@@ -6,17 +6,17 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-import netCDF4
 import numpy as np
 import pytest
 
 import tsph_core as tsph
 from tsph_core import recorder
 from tsph_core.cli import main
+
+from long_run import Run
 
 ROOT = Path(__file__).parents[1]
 ELASTIC = (ROOT / "examples" / "soil_elastic.toml").read_text()
@@ -307,29 +307,6 @@ def test_a_second_run_on_a_locked_output_is_refused(good_result, tmp_path, capsy
 LONG = edit(ELASTIC, "end = 0.2 ", "end = 50.0 ", "field_interval = 0.02", "field_interval = 0.002")
 
 
-def _unreadable(path):
-    """Why :func:`_snapshots` reads no snapshot at ``path``, for a failure message."""
-    if not path.exists():
-        return f"{path.name} does not exist"
-    try:
-        with netCDF4.Dataset(path) as nc:
-            return f"{path.name}: {len(nc['fields'].dimensions['time'])} field records"
-    except Exception as exc:  # noqa: BLE001 - reported, not handled
-        return f"{path.name}: {type(exc).__name__}: {exc}"
-
-
-def _snapshots(path):
-    """Complete snapshots in a file being written, read with netCDF4 and
-    closed at once (xarray's file cache would keep a handle opened while the
-    writer was mid-block, and a later read through it fail)."""
-    try:
-        with netCDF4.Dataset(path) as nc:
-            t = np.ma.filled(nc["fields"]["time"][:], np.nan)
-            return int(np.sum(np.isfinite(t) & (np.abs(t) < 1e30)))
-    except (OSError, IndexError, KeyError, RuntimeError):  # not created yet, or mid-write
-        return 0
-
-
 @pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_closes_the_file_as_interrupted_with_every_row(signum, code, good_result,
                                                                 tmp_path, capsys):
@@ -339,26 +316,17 @@ def test_a_signal_closes_the_file_as_interrupted_with_every_row(signum, code, go
     untouched (as after a SIGKILL)."""
     out, digest = good_result
     case = _bar_case(tmp_path, LONG, "long.toml")
-    partial = tsph.partial_path(out)
-    proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case), "-o",
-                             str(out), "--quiet"], stderr=subprocess.PIPE, text=True)
+    run = Run(case, out, tmp_path)
+    partial = run.partial
     try:
-        deadline = time.monotonic() + 120
-        while _snapshots(partial) < 2 and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read()
-            time.sleep(0.05)
-        if _snapshots(partial) < 2:
-            proc.kill()
-            pytest.fail(f"the run wrote fewer than two snapshots in 120 s ({_unreadable(partial)}); "
-                        f"its stderr: {proc.communicate()[1]}")
+        run.wait_for(2)
         assert main(["run", str(case), "-o", str(out), "--quiet"]) == 2
         assert "another run (pid" in capsys.readouterr().err
-        proc.send_signal(signum)
-        _, err = proc.communicate(timeout=60)
+        run.proc.send_signal(signum)
+        err = run.finish()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == code, err
+        run.close()
+    assert run.proc.returncode == code, err
     m = re.search(rf"interrupted by {signal.Signals(signum).name} at step (\d+)", err)
     assert m and "Traceback" not in err, err
     with tsph.open_result(partial) as tree:
@@ -371,20 +339,11 @@ def test_a_signal_closes_the_file_as_interrupted_with_every_row(signum, code, go
 def test_a_killed_run_leaves_the_good_result_and_no_lock_held(good_result, tmp_path):
     out, digest = good_result
     case = _bar_case(tmp_path, LONG, "long.toml")
-    proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case), "-o",
-                             str(out), "--quiet"], stderr=subprocess.PIPE)
+    run = Run(case, out, tmp_path)
     try:
-        deadline = time.monotonic() + 120
-        while _snapshots(tsph.partial_path(out)) < 1 and time.monotonic() < deadline:
-            assert proc.poll() is None
-            time.sleep(0.05)
-        if _snapshots(tsph.partial_path(out)) < 1:
-            proc.kill()
-            pytest.fail(f"the run wrote no snapshot in 120 s ({_unreadable(tsph.partial_path(out))}); "
-                        f"its stderr: {proc.communicate()[1]}")
+        run.wait_for(1)
     finally:
-        proc.kill()
-        proc.wait()
+        run.close()  # a SIGKILL
     assert _digest(out) == digest
     # the kill released the lock: the next run takes it
     assert main(["run", str(_bar_case(tmp_path)), "-o", str(out), "--quiet"]) == 0

@@ -1,0 +1,87 @@
+"""A `tsph run` in a child process, watched through its partial result file
+(tests/test_io.py, tests/test_reliability.py).
+
+The child's stderr goes to a file, not a pipe: nothing reads a pipe while
+the test polls, and a child that fills one (64 KiB) blocks in its write and
+never reaches its next snapshot."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+
+
+def snapshots(path) -> int:
+    """Complete snapshots in a file being written (a record's time is written
+    after its data), read with netCDF4 and closed at once (xarray's file
+    cache would keep a handle opened while the writer was mid-block, and a
+    later read through it fail); 0 while it cannot be read."""
+    try:
+        with netCDF4.Dataset(path) as nc:
+            t = np.ma.filled(nc["fields"]["time"][:], np.nan)
+            return int(np.sum(np.isfinite(t) & (np.abs(t) < 1e30)))
+    except (OSError, IndexError, KeyError, RuntimeError):  # not created yet, or mid-write
+        return 0
+
+
+def unreadable(path) -> str:
+    """Why :func:`snapshots` reads none at ``path``, for a failure message."""
+    path = Path(path)
+    if not path.exists():
+        return f"{path.name} does not exist"
+    try:
+        with netCDF4.Dataset(path) as nc:
+            return f"{path.name}: {len(nc['fields'].dimensions['time'])} field records"
+    except Exception as exc:  # noqa: BLE001 - reported, not handled
+        return f"{path.name}: {type(exc).__name__}: {exc}"
+
+
+class Run:
+    """``tsph run CASE -o OUT --quiet`` started in a child process."""
+
+    def __init__(self, case, out, folder):
+        self.partial = tsph.partial_path(out)
+        self.err_path = Path(folder) / f"{Path(out).stem}.stderr"
+        self._err = open(self.err_path, "w")
+        self.proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case),
+                                      "-o", str(out), "--quiet"], stderr=self._err)
+
+    @property
+    def stderr(self) -> str:
+        self._err.flush()
+        return self.err_path.read_text()
+
+    def wait_for(self, count: int, timeout: float = 120.0) -> int:
+        """Poll until the partial file holds ``count`` snapshots; fail, with the
+        file's state and the child's stderr, if the child ends first or
+        ``timeout`` seconds pass."""
+        deadline = time.monotonic() + timeout
+        while (seen := snapshots(self.partial)) < count:
+            if self.proc.poll() is not None:
+                pytest.fail(f"the run ended (status {self.proc.returncode}) before "
+                            f"{count} snapshots: {self.stderr}")
+            if time.monotonic() > deadline:
+                self.proc.kill()
+                self.proc.wait()
+                pytest.fail(f"the run wrote fewer than {count} snapshots in {timeout:g} s "
+                            f"({unreadable(self.partial)}); its stderr: {self.stderr}")
+            time.sleep(0.05)
+        return seen
+
+    def finish(self, timeout: float = 60.0) -> str:
+        """Wait for the child to end; its stderr."""
+        self.proc.wait(timeout=timeout)
+        return self.stderr
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self._err.close()
