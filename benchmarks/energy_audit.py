@@ -131,7 +131,7 @@ def audit(coupling, overrides, pull):
                 f_now, f_rate = ig._predictor_data(t, dt)
                 fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._predictor,
                               *ig._closure, f_now, *ig._impose, f_rate, 1.0 / ig.density, dt,
-                              velocity, sv, g2, acc, uh)
+                              velocity, sv, acc, uh)
             fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure,
                             ig._slots_half.values(t + 0.5 * dt), uh, g2)
             fused.advance(ig.elastic, 1.0 / ig.density, dt, g2, velocity, stress, u,

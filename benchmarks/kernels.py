@@ -66,7 +66,7 @@ def phases(sim):
                                              r.velocity, r.stress, uh, sv, rate_v),
         "predict": lambda: fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g,
                                          *ig._predictor, *ig._closure, f_now, *ig._impose, f_rate,
-                                         rho, dt, r.velocity, sv, g2, acc, uh),
+                                         rho, dt, r.velocity, sv, acc, uh),
         "gradients": lambda: fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, f_half, uh, g2),
         "roundtrip": lambda: fused._roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b),
         # the step itself flushes nothing here: the random fields are all normal

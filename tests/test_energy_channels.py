@@ -76,7 +76,7 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
     assert ig._predictor[0].size  # the closed predictor, the default, at the free sides
     f_now, f_rate = ig._predictor_data(0.0, dt)
     fused.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *ig._predictor, *ig._closure,
-                  f_now, *ig._impose, f_rate, 1.0 / sim.density, dt, r.velocity, sv, g2, acc, uh)
+                  f_now, *ig._impose, f_rate, 1.0 / sim.density, dt, r.velocity, sv, acc, uh)
     fused.gradients(vr_ptr, vr_idx, vr_g, *ig._closure, ig._slots_half.values(0.5 * dt), uh, g2)
     fused.advance(sim.elastic, 1.0 / sim.density, dt, g2, r.velocity, r.stress, u,
                   ig.strain_rate)

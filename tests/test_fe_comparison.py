@@ -64,7 +64,7 @@ def test_spurious_energy_does_not_flag_the_fe_solution(pair):
     fe_spurious = energy.spurious(*args, fe.velocity_at(pts, 0), s_fe, fe.displacement_at(pts, 0),
                                   strain)
     fe_strain = energy.strain(sim.real.volume, sim.compliance, s_fe)
-    # measured 6.9e-4 of the strain energy, and tsph 240 times the FE value
+    # measured 6.9e-4 of the strain energy, and tsph 117 times the FE value
     assert fe_spurious < 2e-3 * fe_strain
     assert sim.spurious_energy() > 10 * fe_spurious
 

@@ -176,7 +176,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     if cells.size:
         predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl_comp,
                 cl_ptr, cl_src, cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign,
-                f_rate, inv_rho, dt, velocity, sv, g2, acc, uh)
+                f_rate, inv_rho, dt, velocity, sv, acc, uh)
     gradients(vr_ptr, vr_idx, vr_g, cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
               uh, g2)
     advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate)
@@ -276,7 +276,7 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, 
 @numba.njit(parallel=True, cache=True)
 def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl_comp, cl_ptr,
             cl_src, cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign, f_rate, inv_rho,
-            dt, velocity, sv, g2, acc, uh):
+            dt, velocity, sv, acc, uh):
     """Step 1's closed predictor at the virtual particles ``cells`` next to a
     traction side (``[numerics] predictor = "closed"``;
     :meth:`tsph_core.integrator.TaylorIntegrator._step1_velocity`):
@@ -286,71 +286,69 @@ def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl
     at t^n (``f_now``, slots as ``f_half``'s); a prescribed velocity takes
     its rate over the half step (``f_rate``, slots as ``f_end``'s), in
     order.  ``reals`` are the real particles in the cells' supports, where
-    ``acc`` is needed.  The stress gradients go through ``g2``'s stress
-    rows, which :func:`gradients` overwrites next.  Two parallel loops; the
-    closure, the divergence and the constraints are serial."""
+    ``acc`` is needed (the closure corrects it at its rows, and a
+    constraint sets it, at other particles too, where it is not read).  Two
+    parallel loops; the closure and the constraints are serial (a few
+    hundred entries)."""
     dim = acc.shape[1]
+    nsd = 3 if dim == 2 else 1  # the stress components of the divergence
     for r in prange(reals.size):
         i = reals[r]
         lo, hi = vr_ptr[i], vr_ptr[i + 1]
+        ax = ay = 0.0
+        for k in range(lo, hi):
+            src = vr_idx[k]
+            if dim == 2:
+                sxy = sv[src, 2]
+                ax += sv[src, 0] * vr_g[k, 0] + sxy * vr_g[k, 1]
+                ay += sxy * vr_g[k, 0] + sv[src, 1] * vr_g[k, 1]
+            else:
+                ax += sv[src, 0] * vr_g[k, 0]
+        acc[i, 0] = inv_rho * ax
         if dim == 2:
-            xx_x = xx_y = yy_x = yy_y = xy_x = xy_y = 0.0
-            for k in range(lo, hi):
-                src = vr_idx[k]
-                gx = vr_g[k, 0]
-                gy = vr_g[k, 1]
-                f = sv[src, 0]
-                xx_x += f * gx
-                xx_y += f * gy
-                f = sv[src, 1]
-                yy_x += f * gx
-                yy_y += f * gy
-                f = sv[src, 2]
-                xy_x += f * gx
-                xy_y += f * gy
-            g2[i, 2, 0] = xx_x
-            g2[i, 2, 1] = xx_y
-            g2[i, 3, 0] = yy_x
-            g2[i, 3, 1] = yy_y
-            g2[i, 4, 0] = xy_x
-            g2[i, 4, 1] = xy_y
-        else:
-            gx = 0.0
-            for k in range(lo, hi):
-                gx += sv[vr_idx[k], 0] * vr_g[k, 0]
-            g2[i, 1, 0] = gx
-    nsd = 3 if dim == 2 else 1  # the stress components of the divergence
+            acc[i, 1] = inv_rho * ay
+    # the closure: a prescribed stress component's gradient is its fit over
+    # the virtual data and the prescribed values, in place of the plain one
     for q in range(cl_row.size):
-        i, c = cl_row[q], cl_comp[q]
-        if c < dim or c >= dim + nsd:
+        i, c = cl_row[q], cl_comp[q] - dim
+        if c < 0 or c >= nsd:
             continue
-        for e in range(dim):
-            g2[i, c, e] = 0.0
+        dx = dy = 0.0
         for k in range(cl_ptr[q], cl_ptr[q + 1]):
             src = cl_src[k]
-            f = sv[src, c - dim] if src >= 0 else f_now[cl_slot[-1 - src]]
-            for e in range(dim):
-                g2[i, c, e] += f * cl_grad[k, e]
-    for r in range(reals.size):
-        i = reals[r]
-        if dim == 2:
-            acc[i, 0] = inv_rho * (g2[i, 2, 0] + g2[i, 4, 1])
-            acc[i, 1] = inv_rho * (g2[i, 4, 0] + g2[i, 3, 1])
-        else:
-            acc[i, 0] = inv_rho * g2[i, 1, 0]
+            f = sv[src, c] if src >= 0 else f_now[cl_slot[-1 - src]]
+            dx += f * cl_grad[k, 0]
+            if dim == 2:
+                dy += f * cl_grad[k, 1]
+        for k in range(vr_ptr[i], vr_ptr[i + 1]):
+            f = sv[vr_idx[k], c]
+            dx -= f * vr_g[k, 0]
+            if dim == 2:
+                dy -= f * vr_g[k, 1]
+        if dim == 1 or c == 0:  # d sxx / dx
+            acc[i, 0] += inv_rho * dx
+        elif c == 1:  # d syy / dy
+            acc[i, 1] += inv_rho * dy
+        else:  # d sxy / dy and d sxy / dx
+            acc[i, 0] += inv_rho * dy
+            acc[i, 1] += inv_rho * dx
     for q in range(im_part.size):
         if im_col[q] < dim:
             acc[im_part[q], im_col[q]] = im_sign[q] * f_rate[im_slot[q]]
     for m in prange(cells.size):
         j = cells[m]
-        lo, hi = rv_ptr[j], rv_ptr[j + 1]
-        for c in range(dim):
-            v = 0.0
-            a = 0.0
-            for k in range(lo, hi):
-                v += rv_w[k] * velocity[rv_idx[k], c]
-                a += rv_w[k] * acc[rv_idx[k], c]
-            uh[j, c] = v + 0.5 * dt * a
+        vx = vy = ax = ay = 0.0
+        for k in range(rv_ptr[j], rv_ptr[j + 1]):
+            src = rv_idx[k]
+            w = rv_w[k]
+            vx += w * velocity[src, 0]
+            ax += w * acc[src, 0]
+            if dim == 2:
+                vy += w * velocity[src, 1]
+                ay += w * acc[src, 1]
+        uh[j, 0] = vx + 0.5 * dt * ax
+        if dim == 2:
+            uh[j, 1] = vy + 0.5 * dt * ay
 
 
 @numba.njit(parallel=True, cache=True)
@@ -1187,7 +1185,7 @@ class CompiledIntegrator:
             f_now, f_rate = self._predictor_data(t, dt)
             ph.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *self._predictor,
                        *self._closure, f_now, *self._impose, f_rate, inv_rho, dt, velocity, sv,
-                       g2, acc, uh)
+                       acc, uh)
         integrate = _compiled_source(stress.shape[1], state.shape[1])
         q_half = self._q_half
         ph._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
