@@ -47,6 +47,8 @@ def test_small_examples_run(name, tmp_path, capsys):
     case = tsph.load_case(ROOT / "examples" / name)
     assert float(tree["fields"]["time"][-1]) == pytest.approx(case.time.end, rel=1e-12)
     assert tree.attrs["status"] == "completed"
+    # step 1's predictor, "auto" resolved: closed unless the hourglass control is on
+    assert tree.attrs["predictor"] == ("seed" if case.numerics.hourglass else "closed")
 
 
 def test_round_trip(tmp_path):

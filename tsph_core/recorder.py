@@ -302,6 +302,8 @@ class Recorder:
             "tsph_version": __version__,
             # the coupling in use ([numerics] source_coupling with "auto" resolved)
             "source_coupling": sim.source_coupling,
+            # step 1's predictor in use ([numerics] predictor with "auto" resolved)
+            "predictor": sim.predictor,
             "start_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "end_time": "",
             "Conventions": "CF-1.10",
