@@ -99,6 +99,24 @@ def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
     assert not (tmp_path / "other.nc").exists()
 
 
+def test_a_restart_stepped_by_another_predictor_exits_2(tmp_path, capsys):
+    """A result stepped with the seed's step-1 predictor is another scheme
+    than this run's closed one (the same case file, "auto"): refused, naming
+    both and the case key."""
+    out = tmp_path / "short.nc"
+    assert main(["run", str(HALF), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
+    with netCDF4.Dataset(out, "a") as nc:
+        assert nc.getncattr("predictor") == "closed"
+        nc.setncattr("predictor", "seed")
+    capsys.readouterr()
+    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+                 str(out), "--set", "time.end=0.002"]) == 2
+    err = capsys.readouterr().err
+    assert ("stepped with the 'seed' step-1 predictor, and this run would use 'closed' "
+            "(numerics.predictor)") in err, err
+    assert not (tmp_path / "other.nc").exists()
+
+
 def test_a_restart_without_a_complete_snapshot_exits_2(tmp_path, capsys):
     """A kill inside the restart group's write leaves it without its
     step_count marker: refused, not read half-written."""

@@ -369,6 +369,11 @@ class Simulation:
             keys = _differing(theirs, ours)
             raise ValueError(f"--restart {path}: it is the result of another case "
                              f"({', '.join(keys[:5])} differ)")
+        # the same case stepped by another step-1 predictor is another scheme
+        if "predictor" in nc.ncattrs() and nc.getncattr("predictor") != self.predictor:
+            raise ValueError(f"--restart {path}: it was stepped with the "
+                             f"{nc.getncattr('predictor')!r} step-1 predictor, and this run "
+                             f"would use {self.predictor!r} (numerics.predictor)")
         # the same case under another version of the model is other physics
         ours_v = str(getattr(self.model, "version", "unknown"))
         theirs_v = nc.getncattr("model_version") if "model_version" in nc.ncattrs() else "?"
