@@ -77,16 +77,21 @@ def test_a_restart_from_another_case_exits_2(tmp_path, capsys):
     assert "--restart" in capsys.readouterr().err
 
 
-def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
-    """The same case under another version of its model (Cam-Clay 2.0 changed
-    the tension cut-off) is other physics: refused, naming both versions."""
-    import netCDF4
-
+def _short_result_with(tmp_path, attribute, recorded, value):
+    """A short soil_half result whose root ``attribute``, checked to be
+    ``recorded``, is then set to ``value``; its path."""
     out = tmp_path / "short.nc"
     assert main(["run", str(HALF), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
     with netCDF4.Dataset(out, "a") as nc:
-        assert nc.getncattr("model_version") == "2.0"
-        nc.setncattr("model_version", "1.0")
+        assert nc.getncattr(attribute) == recorded
+        nc.setncattr(attribute, value)
+    return out
+
+
+def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
+    """The same case under another version of its model (Cam-Clay 2.0 changed
+    the tension cut-off) is other physics: refused, naming both versions."""
+    out = _short_result_with(tmp_path, "model_version", "2.0", "1.0")
     capsys.readouterr()
     # not --quiet: the refusal comes before the run's header and progress bar
     assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--restart",
@@ -103,11 +108,7 @@ def test_a_restart_stepped_by_another_predictor_exits_2(tmp_path, capsys):
     """A result stepped with the seed's step-1 predictor is another scheme
     than this run's closed one (the same case file, "auto"): refused, naming
     both and the case key."""
-    out = tmp_path / "short.nc"
-    assert main(["run", str(HALF), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
-    with netCDF4.Dataset(out, "a") as nc:
-        assert nc.getncattr("predictor") == "closed"
-        nc.setncattr("predictor", "seed")
+    out = _short_result_with(tmp_path, "predictor", "closed", "seed")
     capsys.readouterr()
     assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
                  str(out), "--set", "time.end=0.002"]) == 2
