@@ -416,3 +416,28 @@ def test_the_closed_predictor_acts_next_to_traction_sides_only():
         runs.append(s.real.velocity.copy())
     assert predictor_cells(s.scene, s.boundary).size == 0
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_the_backends_agree_in_uniaxial_strain():
+    """A 1D bar in uniaxial strain (stress xx and the lateral l), ramped at
+    the left end and free at the right, where the closed predictor acts:
+    the reference backend (whose stress divergence once read the lateral
+    stress as a 2D component and failed) agrees with the compiled one."""
+    def case(backend):
+        return tsph.Case(
+            geometry={"kind": "bar", "length": 1.0, "n": 41, "hypothesis": "uniaxial_strain"},
+            material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
+            time={"end": 0.5},
+            boundary=[{"side": "left", "velocity": {"x": {"kind": "ramp", "value": 1.0,
+                                                           "t0": 0.05}}}],
+            numerics={"backend": backend})
+
+    runs = [tsph.Simulation(case(b)) for b in ("reference", "compiled")]
+    for s in runs:
+        s.step(s.n_steps)
+    a, b = runs
+    assert a.real.stress.shape[1] == 2 and b.predictor == "closed"
+    for name in ("velocity", "stress"):
+        x, y = getattr(a.real, name), getattr(b.real, name)
+        assert np.abs(x).max() > 0.1
+        assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max(), name

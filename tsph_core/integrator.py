@@ -65,9 +65,12 @@ def strain_rate(grad_v: np.ndarray, ns: int | None = None) -> np.ndarray:
 def stress_divergence(grad_s: np.ndarray) -> np.ndarray:
     """div sigma from ``grad_s[i, k, d] = d sigma_k / dx_d``, sigma = (xx, yy, xy).
 
-    1D: ``d sigma/dx``; 2D: ``(dsxx/dx + dsxy/dy, dsxy/dx + dsyy/dy)``.
+    1D: ``d sigma_xx/dx`` (uniaxial strain's lateral stress, the second
+    component, has no divergence along the bar); 2D: ``(dsxx/dx + dsxy/dy,
+    dsxy/dx + dsyy/dy)`` (plane strain's sigma_zz, the fourth, none in the
+    plane).
     """
-    if grad_s.shape[1] == 1:
+    if grad_s.shape[2] == 1:
         return grad_s[:, 0, :1].copy()
     return np.column_stack(
         [grad_s[:, 0, 0] + grad_s[:, 2, 1], grad_s[:, 2, 0] + grad_s[:, 1, 1]]
