@@ -906,8 +906,8 @@ def first_bad(field, limit):
 SERIAL_BELOW = 3000
 
 #: the elastic phases and the compiled functions that call them
-_CHAIN = ("_interpolate_into", "half_step", "predict", "gradients", "advance", "_roundtrip", "finish",
-          "elastic_step", "spurious")
+_CHAIN = ("_interpolate_into", "half_step", "predict", "gradients", "advance", "_roundtrip",
+          "finish", "elastic_step", "spurious")
 _SERIAL: dict = {}
 
 

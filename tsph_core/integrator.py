@@ -96,7 +96,9 @@ class StepOptions:
     #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`, the case file's
     #: ``[numerics] hourglass``); 0 is off
     hourglass: float = 0.0
-    #: step 1's velocity predictor: "closed" or "seed" (:meth:`TaylorIntegrator._acceleration`)
+    #: step 1's velocity predictor: "closed" or "seed"
+    #: (:meth:`TaylorIntegrator._step1_velocity`; the case file's "auto" is
+    #: resolved by Simulation)
     predictor: str = "closed"
 
 
@@ -142,8 +144,9 @@ class TaylorIntegrator:
         self.strain_rate = np.zeros((scene.real.n, elastic.shape[0]))
         #: held-stress pattern -> its reduced stiffness (held_stiffness), built once
         self._held: dict[bytes, np.ndarray] = {}
-        #: the virtual particles of the closed step-1 predictor (built on first use)
-        self._cells = None
+        #: the virtual particles of the closed step-1 predictor (none for the seed's)
+        self._cells = (predictor_cells(scene, boundary) if self.numerics.predictor == "closed"
+                       else np.zeros(0, dtype=np.int64))
         #: P-wave speed [m/s], the scale of the hourglass stiffness
         self.wave_speed = float(np.sqrt(elastic[0, 0] / density))
         from . import hourglass  # scipy.sparse: imported by the backends that build it
@@ -319,9 +322,6 @@ class TaylorIntegrator:
         predictor")."""
         dim = self.dim
         v_half = u_v[:, :dim] + (0.5 * dt / self.density) * stress_divergence(g[:, dim:])
-        if self._cells is None:
-            self._cells = (predictor_cells(self.scene, self.boundary)
-                           if self.numerics.predictor == "closed" else np.zeros(0, dtype=int))
         if self._cells.size:
             gr = self.scene.vr.gradient(u_v)
             if self.numerics.boundary_closure:
