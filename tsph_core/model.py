@@ -69,6 +69,8 @@ import numpy as np
 from numba import types
 from pydantic import BaseModel, ConfigDict, Field
 
+from . import jitcache  # noqa: F401  (numba's cache made safe for several processes)
+
 #: version of the model protocol described above: 1 was the vectorised
 #: ``source`` only; 2 adds the optional pointwise ``pack``/``kernel``
 PROTOCOL_VERSION = 2

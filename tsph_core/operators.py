@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from . import jitcache  # noqa: F401  (numba's cache made safe for several processes)
 from .kernel import SUPPORT, cubic_spline
 
 

@@ -1,0 +1,91 @@
+"""numba's on-disk cache made safe for several processes at once.
+
+numba saves a compiled function (``cache=True``) as an index file
+(``*.nbi``: signature -> data file name) and one data file per signature
+(``*.nbc``).  Saving a new signature loads the index, picks the first free
+data file name, writes the index, then the data
+(``numba.core.caching.IndexDataCacheFile.save``); each file is replaced
+atomically, but the sequence is not.  Two processes that compile two
+signatures of the same function at the same moment both read the old
+index and both pick the same free name.  The index that survives can then
+name, for one signature, the data file the other process wrote for the
+other: the next process to load that signature runs machine code compiled
+for other argument types.  It crashes, or computes nonsense.
+
+Every function that tsph and its models cache has several signatures (the
+model kernel is an argument of the relaxations, the hypothesis sizes the
+arrays), and several processes compile them at once on an empty cache:
+the test suite's two pytest-xdist workers, a sweep's Dask workers, a
+``tsph run`` started while another compiles.  CI saw it (2026-12-24): a
+worker died with SIGSEGV in a one-dimensional von Mises bar on a cache
+that the other worker was filling.
+
+:func:`install` wraps ``save`` and ``load`` of numba's index/data cache file
+in an advisory lock on ``<index>.lock`` beside the index (``fcntl.flock``,
+exclusive to save, shared to load), so that index and data are always read
+and written as one.  The lock is held for the file operations only, not
+for the compilation.  Where ``fcntl`` is missing (Windows) nothing is
+changed.  ``tests/test_jitcache.py`` runs two processes that save two
+signatures of one function at once.
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
+#: set on numba's class once wrapped (an import of this module in two
+#: places, or a reload, must not wrap twice)
+_MARK = "_tsph_locked"
+
+
+@contextlib.contextmanager
+def _locked(index_path: str, mode: int):
+    """Hold ``flock(mode)`` on ``index_path + ".lock"``; where the lock file
+    cannot be opened (a read-only cache that numba only loads from), go on
+    without it, as numba would."""
+    try:
+        f = open(f"{index_path}.lock", "a+b")
+    except OSError:
+        yield
+        return
+    with f:
+        fcntl.flock(f.fileno(), mode)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def install() -> bool:
+    """Wrap numba's cache file ``save`` (exclusive lock) and ``load``
+    (shared lock); returns whether they are wrapped."""
+    if fcntl is None:
+        return False
+    from numba.core import caching
+
+    cls = caching.IndexDataCacheFile
+    if getattr(cls, _MARK, False):
+        return True
+    save, load = cls.save, cls.load
+
+    @functools.wraps(save)
+    def locked_save(self, key, data):
+        with _locked(self._index_path, fcntl.LOCK_EX):
+            return save(self, key, data)
+
+    @functools.wraps(load)
+    def locked_load(self, key):
+        with _locked(self._index_path, fcntl.LOCK_SH):
+            return load(self, key)
+
+    cls.save, cls.load = locked_save, locked_load
+    setattr(cls, _MARK, True)
+    return True
+
+
+install()
