@@ -51,10 +51,9 @@ probes = [{ name = "middle", at = [0.5] }]
 """
 
 #: three fluidities on a grid, and one explicit case at Courant number 2
-#: (forced) with the seed's step-1 predictor, which blows up (at 5.6 ms with
-#: the taylor coupling, hence its longer end): it must fail alone.  (With
-#: the closed predictor, the default, the same case grows only until the
-#: viscoplastic source caps it.)
+#: (forced), which blows up (at 5.6 ms with the taylor coupling, hence its
+#: longer end): it must fail alone.  (The bar has no traction side, so the
+#: closed step-1 predictor is the seed's there.)
 SWEEP = """
 base = "bar.toml"
 force = true
@@ -66,7 +65,6 @@ collect = ["history", "probes", "fields"]
 [[case]]
 "time.cfl" = 2.0
 "time.end" = 0.01
-"numerics.predictor" = "seed"
 """
 
 
