@@ -251,3 +251,28 @@ def test_a_result_without_lattice_indices_still_draws(result, tmp_path):
     for a, b in zip(with_ij, without):
         np.testing.assert_array_equal(a, b)
     plt.close("all")
+
+
+def test_the_summary_warns_when_the_energy_balance_is_off(tmp_path, capsys):
+    """A coarse soil sample at a forced Courant number of 2: the viscoplastic
+    source caps the growing step, so the run ends (exit 0) with finite fields
+    and an energy balance far from 1, which the summary states.  The same
+    case at the default Courant number balances within 5 % and does not."""
+    coarse = ["--set", "time.end=0.03", "--set", "geometry.nx=11", "--set", "geometry.ny=21",
+              "--set", "output.fields=[]"]
+    case = str(ROOT / "examples" / "soil_half.toml")
+    forced = tmp_path / "forced.nc"
+    assert main(["run", case, "--quiet", "--force", "--set", "time.cfl=2.0", *coarse,
+                 "-o", str(forced)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the energy balance" in err and "Traceback" not in err
+    printed = float(err.split("(K + U - U0 + D) / W is ")[1].split()[0])
+    with tsph.open_result(forced) as tree:
+        history = tree["history"].ds.load()
+    h, u0 = history.isel(time=-1), float(history["strain_energy"][0])
+    stored = sum(float(h[k]) for k in ("kinetic_energy", "strain_energy", "vp_dissipation",
+                                       "filter_dissipation"))
+    balance = (stored - u0) / float(h["external_work"] + h["constraint_work"])
+    assert abs(balance - 1) > 0.05 and printed == pytest.approx(balance, rel=1e-3)
+    assert main(["run", case, "--quiet", *coarse, "-o", str(tmp_path / "default.nc")]) == 0
+    assert "energy balance" not in capsys.readouterr().err

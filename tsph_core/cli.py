@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import sys
 import threading
@@ -190,6 +191,7 @@ def cmd_run(args) -> int:
         print(f"wrote {out}: {wall:.2f} s wall, {sim.n_steps * sim.real.n / wall:.3g} "
               f"particle-steps/s; energy balance {sim.balance():.4f}{share}")
     _warn_spurious(sim)
+    _warn_balance(sim)
     return 0
 
 
@@ -235,6 +237,25 @@ def _warn_spurious(sim) -> None:
               f"{100 * SPURIOUS_WARNING:g} %; {100 * near:.0f} % of it lies within three "
               f"spacings of x = ({where}) m, where the fields are not to be trusted "
               f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
+
+
+#: the run summary warns when the counted energy balance is further than this from 1
+BALANCE_WARNING = 0.05
+
+
+def _warn_balance(sim) -> None:
+    """Warn (on stderr, whatever --quiet says) when the counted energy
+    balance at the end (:meth:`tsph_core.Simulation.balance`) is further
+    than 5 % from 1: every shipped example ends within 0.962-1.001, so the
+    step created or lost energy that no channel accounts for.  Seen on
+    forced Courant numbers, where the viscoplastic source caps a growing
+    step instead of letting it blow up (docs/stability.md)."""
+    balance = sim.balance()
+    if math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING:
+        print(f"tsph: warning: the energy balance (K + U - U0 + D) / W is {balance:.4g} at "
+              f"the end, more than {100 * BALANCE_WARNING:g} % from 1: the step created or "
+              f"lost energy that it does not account for, and the fields are not to be "
+              f"trusted (history; docs/analysis.md, docs/stability.md)", file=sys.stderr)
 
 
 def cmd_check(args) -> int:
