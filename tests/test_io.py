@@ -32,6 +32,20 @@ def test_every_example_passes_check(path, capsys):
     assert "valid" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("example, sets, expected", [
+    ("soil_half.toml", [], "predictor closed (auto), source coupling taylor (auto)"),
+    ("soil_elastic.toml", ["numerics.hourglass=1.0"],
+     "predictor seed (auto), source coupling none (auto), filter 0.1, h_factor 1, hourglass 1"),
+    ("bar_viscoplastic.toml", ['numerics.source_coupling="split"', 'numerics.backend="reference"'],
+     "backend reference, predictor closed (auto), source coupling split, filter 0.1"),
+])
+def test_check_prints_what_auto_resolves_to(example, sets, expected, capsys):
+    overrides = [a for s in sets for a in ("--set", s)]
+    assert main(["check", str(ROOT / "examples" / example), *overrides]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  numerics")]
+    assert expected in line
+
+
 @pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.name)
 def test_every_example_sweep_is_valid(path):
     from tsph_core.sweeps import load_sweep

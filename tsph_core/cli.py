@@ -274,6 +274,7 @@ def cmd_check(args) -> int:
           f"(wave speed {sim.wave_speed:.4g} m/s)")
     print(f"  model      {sim.model.name}: " + ", ".join(
         f"{k} = {v:g}" for k, v in sim.parameters.model_dump(by_alias=True).items()))
+    print(f"  numerics   {_numerics_line(case.numerics, sim)}")
     for side, idx in sim.scene.sides.items():
         held = [f"v_{'xy'[vc.component]}" for vc in sim.boundary.velocity if vc.side == side]
         held += [f"t_{'xy'[tc.component]}" for tc in sim.boundary.traction
@@ -287,6 +288,27 @@ def cmd_check(args) -> int:
           f"{len(case.output.probes)} probes; {records['fields']} snapshots, "
           f"about {estimate_size(sim, records) / 1e6:.3g} MB")
     return 0
+
+
+def _numerics_line(num, sim) -> str:
+    """``[numerics]`` as the run will use it: the values that ``auto`` resolves
+    to (predictor, source coupling) and the thread count, not only the file's."""
+    import numba
+
+    def resolved(name, used):
+        return f"{used} (auto)" if getattr(num, name) == "auto" else f"{used}"
+
+    parts = [f"backend {num.backend}",
+             f"predictor {resolved('predictor', sim.predictor)}",
+             f"source coupling {resolved('source_coupling', sim.source_coupling)}",
+             f"filter {num.filter_strength:g}", f"h_factor {num.h_factor:g}"]
+    if num.hourglass:
+        parts.append(f"hourglass {num.hourglass:g}")
+    if not num.boundary_closure:
+        parts.append("boundary closure off")
+    if num.backend == "compiled":
+        parts.append(f"{numba.get_num_threads()} threads")
+    return ", ".join(parts)
 
 
 def cmd_models(args) -> int:
