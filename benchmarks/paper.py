@@ -70,14 +70,17 @@ def main():
         counted = float((stored + hourglass + h.filter_dissipation[-1])
                         / (h.external_work[-1] + h.constraint_work[-1]))
         coupling = tree.attrs["source_coupling"]
+        predictor = tree.attrs.get("predictor", "seed")  # files before the key: the seed's
         spacing = (0.5 if name == "half" else 1.0) / (n - 1)
         print(f"\n{name} sample, {n} x {2 * n - 1}, gamma = {gamma:g} 1/s, "
               f"spacing {spacing:.4g} m, "
-              f"{coupling} coupling, wall {wall:.0f} s, energy balance {balance:.3f} "
+              f"{coupling} coupling, {predictor} predictor, wall {wall:.0f} s, "
+              f"energy balance {balance:.3f} "
               f"(counted {counted:.3f})")
         print(table(bands))
         rows.append({"case": name, "nx": n, "gamma": gamma, "spacing": spacing, "wall_s": wall,
-                     "source_coupling": coupling, "energy_balance": balance,
+                     "source_coupling": coupling, "predictor": predictor,
+                     "energy_balance": balance,
                      "counted_balance": counted, "bands": [asdict(b) for b in bands],
                      "particles": int(tree["fields"].sizes["particle"])})
     if not a.figures:
