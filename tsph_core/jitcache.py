@@ -16,9 +16,11 @@ Every function that tsph and its models cache has several signatures (the
 model kernel is an argument of the relaxations, the hypothesis sizes the
 arrays), and several processes compile them at once on an empty cache:
 the test suite's two pytest-xdist workers, a sweep's Dask workers, a
-``tsph run`` started while another compiles.  CI saw it (2026-12-24): a
-worker died with SIGSEGV in a one-dimensional von Mises bar on a cache
-that the other worker was filling.
+``tsph run`` started while another compiles.  CI saw what fits it
+(2026-12-24): a pytest-xdist worker died on a fatal signal (faulthandler's
+dump, the signal itself cut from the log) in a one-dimensional von Mises
+bar, on an empty cache that the other worker was filling.  It was not
+reproduced here; the race itself is (the test below).
 
 :func:`install` wraps ``save`` and ``load`` of numba's index/data cache file
 in an advisory lock on ``<index>.lock`` beside the index (``fcntl.flock``,
