@@ -30,8 +30,8 @@ def half(x):
 #: one compiling process, the lock installed or not (argv[2]).  Between
 #: reading the index and writing it back, each waits for the other to get
 #: there: without the lock both arrive, and both have read the empty index;
-#: with it the second waits for the lock, and the first goes on after a
-#: second alone
+#: with it the second waits for the lock, and the first goes on alone
+#: after 0.3 s
 WORKER = '''
 import sys, time
 from pathlib import Path
@@ -44,7 +44,7 @@ save_index = caching.IndexDataCacheFile._save_index
 here = Path(sys.argv[3])
 def meet_then_save(self, overloads):
     (here / f"saving-{sys.argv[1]}").touch()
-    give_up = time.monotonic() + (1.0 if locked else 60.0)
+    give_up = time.monotonic() + (0.3 if locked else 60.0)
     while len(list(here.glob("saving-*"))) < 2 and time.monotonic() < give_up:
         time.sleep(0.01)
     save_index(self, overloads)
