@@ -144,7 +144,7 @@ class Numerics(_Strict):
         "prescribed rate), interpolated to the virtual particles; 'seed' the divergence of "
         "the real stresses at the virtual particles (seed eq. 10); 'auto' (default): closed, "
         "or seed with the hourglass control, with which closed is unstable (a 9 x 9 lattice "
-        "at cfl 0.5 grows by 1e-6 to 9e-4 a step). Next to a clamped/free corner the seed's "
+        "at cfl 0.5 grows by 1.8e-4 to 2.5e-4 a step). Next to a clamped/free corner the seed's "
         "predictor gives the virtual particles a velocity the real ones do not have; closed "
         "takes 37-43 % off the elastic half sample's all-particle u_x error against finite "
         "elements (docs/numerics.md)",
