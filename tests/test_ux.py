@@ -266,7 +266,7 @@ def test_the_summary_warns_when_the_energy_balance_is_off(tmp_path, capsys):
                  "-o", str(forced)]) == 0
     err = capsys.readouterr().err
     assert "warning: the energy balance" in err and "Traceback" not in err
-    printed = float(err.split("(K + U - U0 + D) / W is ")[1].split()[0])
+    printed = float(err.split("/ (W + W_c) is ")[1].split()[0])
     with tsph.open_result(forced) as tree:
         history = tree["history"].ds.load()
     h, u0 = history.isel(time=-1), float(history["strain_energy"][0])

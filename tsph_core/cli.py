@@ -252,8 +252,9 @@ def _warn_balance(sim) -> None:
     step instead of letting it blow up (docs/stability.md)."""
     balance = sim.balance()
     if math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING:
-        print(f"tsph: warning: the energy balance (K + U - U0 + D) / W is {balance:.4g} at "
-              f"the end, more than {100 * BALANCE_WARNING:g} % from 1: the step created or "
+        print(f"tsph: warning: the energy balance (K + U - U0 + D_vp + E_hg + D_filter) / "
+              f"(W + W_c) is {balance:.4g} at the end, more than {100 * BALANCE_WARNING:g} % "
+              f"from 1: the step created or "
               f"lost energy that it does not account for, and the fields are not to be "
               f"trusted (history; docs/analysis.md, docs/stability.md)", file=sys.stderr)
 
