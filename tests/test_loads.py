@@ -16,6 +16,17 @@ def test_time_functions():
     assert (t(0.5), t(2.0), t(9.0)) == (1.0, 0.0, -2.0)
 
 
+def test_a_table_interpolates_as_np_interp():
+    """The table's own bisection against numpy's interpolation, inside, at
+    every knot and outside on both sides."""
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.1, 1.0, 40))
+    v = rng.normal(size=40)
+    table = loads.TableLoad(kind="table", t=list(t), values=list(v))
+    x = np.concatenate([rng.uniform(t[0] - 1, t[-1] + 1, 2000), t])
+    np.testing.assert_allclose([table(s) for s in x], np.interp(x, t, v), rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("end", [0.1, 0.0123, 1e-3])
 def test_end_time_is_reached_exactly(end):
     case = tsph.Case(geometry={"kind": "bar", "length": 1.0, "n": 11},

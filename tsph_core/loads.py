@@ -6,6 +6,7 @@ function ``f(t)`` the integrators call: one place for each formula.
 """
 from __future__ import annotations
 
+from bisect import bisect_right
 from typing import Annotated, Literal, Union
 
 import numpy as np
@@ -68,7 +69,17 @@ class TableLoad(_Load):
         return self
 
     def __call__(self, t: float) -> float:
-        return float(np.interp(t, self.t, self.values))
+        """``np.interp(t, self.t, self.values)``, by bisection of the tuples:
+        np.interp converted both tuples to arrays on every call, 0.54 ms a
+        call for a table of 10,001 rows, more than an elastic step of 4,005
+        particles (benchmarks/setups.py's plane_wave with a table pulse)."""
+        ts, vs = self.t, self.values
+        j = bisect_right(ts, t) - 1
+        if j < 0:
+            return float(vs[0])
+        if j >= len(ts) - 1:
+            return float(vs[-1])
+        return float(vs[j] + (vs[j + 1] - vs[j]) * (t - ts[j]) / (ts[j + 1] - ts[j]))
 
 
 #: a prescribed value in a case file: a number (constant) or one of the tables above
