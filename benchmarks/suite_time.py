@@ -12,6 +12,10 @@ compared on the same noisy machine:
 - ``two workers, by file``: ``--dist loadfile``, each test file's tests on
   one worker, so that module fixtures and per-process memos are not
   computed twice (off unless ``--by-file``);
+- ``default at PATH`` (with ``--against PATH``): the default setting in
+  another checkout, such as a worktree of an earlier commit, in turn with
+  this one (its tests import its own ``tsph_core``; the ``tsph`` commands
+  that some tests start are this environment's);
 - ``two workers, spinning``: ``-n 2`` with ``OMP_WAIT_POLICY=ACTIVE`` and
   ``OPENBLAS_NUM_THREADS=2``, what the conftest settings avoid (stopped
   after ``--limit`` seconds; off unless ``--spinning``).
@@ -19,7 +23,7 @@ compared on the same noisy machine:
 Reports pytest's own "passed in" time and the wall time of the process.
 
     python benchmarks/suite_time.py [--rounds 1] [--spinning] [--by-file] [--no-serial]
-                                    [--limit 600] [--tag TAG]
+                                    [--against PATH] [--limit 600] [--tag TAG]
 
 Writes benchmarks/results/suite_time.{json,txt} (``suite_time_TAG`` with
 ``--tag TAG``).  About 2 minutes a run with two workers, 4 serially.
@@ -48,13 +52,13 @@ SETTINGS = {
 }
 
 
-def run(args: list[str], env: dict, limit: float) -> dict:
+def run(args: list[str], env: dict, limit: float, cwd: Path = ROOT) -> dict:
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, **env, "NUMBA_CACHE_DIR": cache}
         t0 = time.perf_counter()
         try:
             done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                                   *args], cwd=ROOT, env=env, capture_output=True, text=True,
+                                   *args], cwd=cwd, env=env, capture_output=True, text=True,
                                   timeout=limit)
         except subprocess.TimeoutExpired:
             return {"wall_s": time.perf_counter() - t0, "pytest_s": None, "summary": "timed out"}
@@ -76,16 +80,23 @@ def main() -> None:
     ap.add_argument("--spinning", action="store_true")
     ap.add_argument("--by-file", action="store_true")
     ap.add_argument("--no-serial", action="store_true")
+    ap.add_argument("--against", type=Path, help="another checkout, run in turn with this one")
     ap.add_argument("--limit", type=float, default=600.0)
     ap.add_argument("--tag", default="", help="results go to suite_time[_TAG].{json,txt}")
     a = ap.parse_args()
     names = [n for n in SETTINGS if (a.spinning or n != "two workers, spinning")
              and (a.by_file or n != "two workers, by file") and not (a.no_serial and n == "serial")]
+    settings = dict(SETTINGS)
+    if a.against:
+        other = f"default at {a.against.resolve()}"
+        settings[other] = ([], {})
+        names.insert(1, other)
     rows = {n: [] for n in names}
     for _ in range(a.rounds):
         for n in names:
-            args, env = SETTINGS[n]
-            rows[n].append(run(args, env, a.limit))
+            args, env = settings[n]
+            cwd = a.against if n.startswith("default at ") else ROOT
+            rows[n].append(run(args, env, a.limit, cwd))
             r = rows[n][-1]
             print(f"{n:24s} pytest {r['pytest_s']} s, wall {r['wall_s']:.1f} s: {r['summary']}",
                   flush=True)

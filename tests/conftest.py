@@ -72,6 +72,24 @@ def _share_the_compilation():
             share()
 
 
+@pytest.fixture(autouse=True)
+def _one_thread_per_worker():
+    """With two or more pytest-xdist workers on the machine's cores, a run
+    in a test uses one numba thread unless it sets ``[numerics] threads``
+    itself (a Simulation sets the count it asks for, and it stays set, so
+    it is reset before each test).  Two workers of two threads each on two
+    cores take turns at every parallel loop: 13 x 13 elastic steps took 206
+    to 248 us each on two threads with passive waiting, against 74 to 93 us
+    on one, in one process (docs/benchmarks.md, "The test suite").  The
+    threaded code still runs on one thread above fused.SERIAL_BELOW, and the
+    tests that compare thread counts set theirs."""
+    if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) >= 2:
+        import numba
+
+        numba.set_num_threads(1)
+    yield
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261214)
