@@ -20,6 +20,9 @@ from fe_reference import fe_boundary, rms, tsph_case
 
 T = 0.1
 MAT = {"density": 2000.0, "E": 8e7, "nu": 0.3}
+#: one worker runs this file, so that its module fixtures are computed once
+#: (pyproject.toml's --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("fe_comparison")
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,9 @@ from tsph_core import source
 from tsph_core.bands import find_bands
 
 ROOT = Path(__file__).parents[1]
+#: one worker runs this file, so that its module fixtures are computed once
+#: (pyproject.toml's --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("soil_viscoplastic")
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,9 @@ from tsph_core.cli import main  # noqa: E402
 from tsph_core.sweeps import SweepError, case_hash, is_complete, load_sweep, sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: one worker runs this file, so that its module fixtures are computed once
+#: (pyproject.toml's --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("sweeps")
 
 #: a von Mises bar hit by a velocity pulse: 101 particles, 120 steps
 BAR = """
