@@ -117,6 +117,10 @@ def test_a_local_sweep_records_every_case_and_the_failure(swept):
     message = str(root["message"].values[3])
     assert message.startswith("numerical blow-up at step ") and "real particle" in message
     assert all(str(m) == "" for m in root["message"].values[:3])
+    # the completed cases' energy balances, which a sweep keeps per case
+    balance = root["balance"].values
+    assert (np.abs(balance[:3] - 1) < 0.05).all() and np.isnan(balance[3])
+    assert all(str(w) == "" for w in root["warning"].values)
     # the failed case's records up to the failure are in its partial file
     assert str(root["file"].values[3]).endswith(".partial.nc")
     assert (folder / str(root["file"].values[3])).is_file()
@@ -296,3 +300,28 @@ def test_without_dask_a_sweep_says_what_to_install(tmp_path, monkeypatch, capsys
     assert main(["sweep", str(path)]) == 2
     err = capsys.readouterr().err
     assert "pip install 'tsph[dask]'" in err and "Traceback" not in err
+
+
+def test_a_case_whose_energy_balance_is_off_is_ok_with_a_warning(tmp_path):
+    """The coarse soil sample at a forced Courant number of 2 ends with finite
+    fields (the source caps the growing step) and a balance far from 1
+    (tests/test_ux.py): its case is "ok" and carries the warning that
+    ``tsph run`` prints, with the balance; at the default Courant number
+    it carries none."""
+    import tomllib
+
+    from tsph_core.sweeps import run_case
+
+    data = tomllib.loads((ROOT / "examples" / "soil_half.toml").read_text())
+    data["geometry"].update(nx=11, ny=21)
+    data["time"]["end"] = 0.03
+    data["output"] = {"file": str(tmp_path / "forced.nc"), "fields": []}
+    forced = run_case({**data, "time": {**data["time"], "cfl": 2.0}})
+    assert forced["status"] == "ok" and forced["message"] == ""
+    assert abs(forced["balance"] - 1) > 0.05
+    assert forced["warning"].startswith("the energy balance") and \
+        f"{forced['balance']:.4g}" in forced["warning"]
+    data["output"]["file"] = str(tmp_path / "default.nc")
+    default = run_case(data)
+    assert default["status"] == "ok" and abs(default["balance"] - 1) < 0.05
+    assert default["warning"] == ""

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 import sys
 import threading
@@ -239,24 +238,11 @@ def _warn_spurious(sim) -> None:
               f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
 
 
-#: the run summary warns when the counted energy balance is further than this from 1
-BALANCE_WARNING = 0.05
-
-
 def _warn_balance(sim) -> None:
-    """Warn (on stderr, whatever --quiet says) when the counted energy
-    balance at the end (:meth:`tsph_core.Simulation.balance`) is further
-    than 5 % from 1: every shipped example ends within 0.962-1.001, so the
-    step created or lost energy that no channel accounts for.  Seen on
-    forced Courant numbers, where the viscoplastic source caps a growing
-    step instead of letting it blow up (docs/stability.md)."""
-    balance = sim.balance()
-    if math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING:
-        print(f"tsph: warning: the energy balance (K + U - U0 + D_vp + E_hg + D_filter) / "
-              f"(W + W_c) is {balance:.4g} at the end, more than {100 * BALANCE_WARNING:g} % "
-              f"from 1: the step created or "
-              f"lost energy that it does not account for, and the fields are not to be "
-              f"trusted (history; docs/analysis.md, docs/stability.md)", file=sys.stderr)
+    """Print :meth:`tsph_core.Simulation.balance_warning`, if any, on stderr
+    (whatever --quiet says)."""
+    if text := sim.balance_warning():
+        print(f"tsph: warning: {text}", file=sys.stderr)
 
 
 def cmd_check(args) -> int:
@@ -460,6 +446,8 @@ def cmd_sweep(args) -> int:
     for k, s in enumerate(status):
         if s == "failed":
             print(f"tsph: case {k} failed: {root['message'].values[k]}", file=sys.stderr)
+        elif text := str(root["warning"].values[k]):
+            print(f"tsph: warning: case {k}: {text}", file=sys.stderr)
     return EXIT_NUMERICAL if counts["failed"] else 0
 
 

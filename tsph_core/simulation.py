@@ -80,6 +80,10 @@ class _Schedule:
 #: particles (benchmarks/throughput.py, docs/benchmarks.md), with a margin
 BYTES_PER_PARTICLE = 6_000
 
+#: :meth:`Simulation.balance_warning` warns when the counted energy balance
+#: ends further than this from 1
+BALANCE_WARNING = 0.05
+
 
 def available_memory() -> int | None:
     """Memory the system can give without swapping [bytes] (MemAvailable on
@@ -232,6 +236,22 @@ class Simulation:
         e = self.energy()
         work = e["external_work"] + self.constraint_work
         return (self._stored(e) + self.filter_dissipation) / work if work else float("nan")
+
+    def balance_warning(self) -> str:
+        """A warning when :meth:`balance` ends further than
+        :data:`BALANCE_WARNING` from 1, else ``""``.  Every shipped example
+        ends within 0.962-1.001, so the step created or lost energy that no
+        channel accounts for.  Seen on forced Courant numbers, where the
+        viscoplastic source caps a growing step instead of letting it blow
+        up (docs/stability.md).  ``tsph run`` prints it; a sweep keeps it
+        per case (``warning`` in the combined file)."""
+        balance = self.balance()
+        if not (math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING):
+            return ""
+        return (f"the energy balance (K + U - U0 + D_vp + E_hg + D_filter) / (W + W_c) is "
+                f"{balance:.4g} at the end, more than {100 * BALANCE_WARNING:g} % from 1: the "
+                f"step created or lost energy that it does not account for, and the fields "
+                f"are not to be trusted (history; docs/analysis.md, docs/stability.md)")
 
     def physical_balance(self) -> float:
         """``(K + U - U0 + D_vp + E_hg) / W``: the balance without the filter's

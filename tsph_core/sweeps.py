@@ -300,7 +300,9 @@ def _set_threads(threads) -> None:
 def run_case(data: dict, threads=None, outputs=()) -> dict:
     """Run one case of a sweep (a Dask task); its result goes to
     ``output.file``.  Returns its status, failure message, wall time [s],
-    step count and worker, and the ``outputs`` (of :data:`SMALL`) read back
+    step count and worker, its energy balance and balance warning
+    (:meth:`~tsph_core.Simulation.balance_warning`; NaN and "" for a failed
+    case), and the ``outputs`` (of :data:`SMALL`) read back
     from its file: a failure of any kind is a result, never an exception, so
     that it never stops the sweep."""
     from .simulation import NumericalFailure, Simulation
@@ -327,9 +329,11 @@ def run_case(data: dict, threads=None, outputs=()) -> dict:
             got = collect(case.output.file, [n for n in outputs if n in SMALL])
         except Exception as exc:  # noqa: BLE001
             message = f"reading the result: {type(exc).__name__}: {exc}"
-    return {"status": "failed" if message else "ok", "message": message, "wall_s": wall,
+    ok = not message
+    return {"status": "ok" if ok else "failed", "message": message, "wall_s": wall,
             "steps": sim.step_count if sim is not None else 0, "worker": _worker_address(),
-            "outputs": got}
+            "outputs": got, "balance": sim.balance() if ok else np.nan,
+            "warning": sim.balance_warning() if ok else ""}
 
 
 def _worker_address() -> str:
@@ -594,7 +598,8 @@ def _result_file(point: Point, result: dict) -> Path:
 def combine(plan: Plan, results: dict[str, dict]):
     """The combined ``xarray.DataTree``: a root with the ``case`` dimension,
     the swept keys as coordinates, ``status``, ``message``, ``file``,
-    ``hash``, ``wall_s``, ``steps`` and ``worker``; and a group per collected output,
+    ``hash``, ``wall_s``, ``steps``, ``worker``, ``balance`` and ``warning``;
+    and a group per collected output,
     read from the per-case files."""
     import xarray as xr
 
@@ -625,7 +630,13 @@ def combine(plan: Plan, results: dict[str, dict]):
          "steps": ("case", np.array([int(r["steps"]) for r in res], dtype=np.int64),
                    {"long_name": "time steps taken (-1: not run now)"}),
          "worker": ("case", np.array([r["worker"] for r in res], dtype=object),
-                    {"long_name": "the Dask worker that ran the case (empty: not run now)"})},
+                    {"long_name": "the Dask worker that ran the case (empty: not run now)"}),
+         "balance": ("case", np.array([float(r.get("balance", np.nan)) for r in res]),
+                     {"units": "1", "long_name": "counted energy balance at the end, "
+                      "tsph_core.Simulation.balance (NaN: failed, or not run now)"}),
+         "warning": ("case", np.array([r.get("warning", "") for r in res], dtype=object),
+                     {"long_name": "why a completed case is not to be trusted (the energy "
+                                   "balance ends more than 5 % from 1), or empty"})},
         coords=coords,
         attrs={"title": "tsph sweep", "sweep": plan.sweep.model_dump_json(by_alias=True),
                "sweep_file": plan.source, "tsph_version": __version__,
