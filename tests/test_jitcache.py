@@ -97,3 +97,29 @@ def test_two_processes_saving_two_signatures_at_once_keep_both(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["2", "0"], out.stdout  # two loaded, none compiled
+
+
+def test_removing_a_cached_function_waits_for_a_load_in_progress(tmp_path):
+    """tsph_core.fused._drop_stale_cache deletes stale compiled code with
+    jitcache.remove: while another holder has the index's shared lock (a
+    load reading the index and its data), nothing is deleted; once it lets
+    go, the index and its data files go, and other functions' files stay."""
+    import fcntl
+    import threading
+    import time
+
+    from tsph_core import jitcache
+
+    index = tmp_path / "fused.half-3.py311.nbi"
+    data = [tmp_path / "fused.half-3.py311.1.nbc", tmp_path / "fused.half-3.py311.2.nbc"]
+    other = tmp_path / "fused.halve-9.py311.1.nbc"
+    for f in [index, *data, other]:
+        f.write_bytes(b"x")
+    with jitcache._locked(str(index), fcntl.LOCK_SH):
+        remover = threading.Thread(target=jitcache.remove, args=(index,))
+        remover.start()
+        time.sleep(0.3)
+        assert remover.is_alive() and index.exists() and all(f.exists() for f in data)
+    remover.join(5)
+    assert not remover.is_alive()
+    assert not index.exists() and not any(f.exists() for f in data) and other.exists()

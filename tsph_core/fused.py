@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from numba import prange, types
 
-from . import pointwise, source
+from . import jitcache, pointwise, source
 from .boundary import is_free, predictor_cells
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
@@ -94,7 +94,9 @@ def _drop_stale_cache(cache_dir: Path, digest: str) -> bool:
         pass
     try:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        for f in list(cache_dir.glob("fused.*.nbi")) + list(cache_dir.glob("fused.*.nbc")):
+        for index in cache_dir.glob("fused.*.nbi"):  # each under numba's cache lock
+            jitcache.remove(index)
+        for f in cache_dir.glob("fused.*.nbc"):  # data files of no index
             f.unlink(missing_ok=True)
         tmp = cache_dir / f"{_STAMP}.{os.getpid()}"
         tmp.write_text(digest)

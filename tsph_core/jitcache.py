@@ -28,7 +28,8 @@ exclusive to save, shared to load), so that index and data are always read
 and written as one.  The lock is held for the file operations only, not
 for the compilation.  Where ``fcntl`` is missing (Windows) nothing is
 changed.  ``tests/test_jitcache.py`` runs two processes that save two
-signatures of one function at once.
+signatures of one function at once.  :func:`remove` deletes a cached
+function under the same lock.
 """
 from __future__ import annotations
 
@@ -88,6 +89,22 @@ def install() -> bool:
     cls.save, cls.load = locked_save, locked_load
     setattr(cls, _MARK, True)
     return True
+
+
+def remove(index_path) -> None:
+    """Delete a cached function, its index ``index_path`` (``NAME.nbi``) and
+    its data files (``NAME.*.nbc``), under the index's exclusive lock, so
+    that a process loading it under the shared lock never reads an index
+    whose data files are half gone (tsph_core.fused._drop_stale_cache).
+    Without ``fcntl``, unlocked."""
+    from pathlib import Path
+
+    index = Path(index_path)
+    stem = index.name[:-len(".nbi")] if index.name.endswith(".nbi") else index.name
+    lock = _locked(str(index), fcntl.LOCK_EX) if fcntl else contextlib.nullcontext()
+    with lock:
+        for f in [index, *index.parent.glob(f"{stem}.*.nbc")]:
+            f.unlink(missing_ok=True)
 
 
 install()
