@@ -139,6 +139,9 @@ def test_a_rerun_skips_the_completed_cases(swept, client):
     folder, path, _ = swept
     files = sorted((folder / "sweep_cases").glob("*.nc"))
     stamps = {f: f.stat().st_mtime_ns for f in files}
+    first = open_sweep(folder / "sweep.nc")
+    ran = first.ds["balance"].values.copy()  # of the live runs
+    first.close()
     cwd = os.getcwd()
     os.chdir(folder)
     try:
@@ -152,8 +155,9 @@ def test_a_rerun_skips_the_completed_cases(swept, client):
     for f in files:
         if not f.name.endswith(".partial.nc"):
             assert f.stat().st_mtime_ns == stamps[f], f"{f.name} was rewritten"
-    # skipped cases still bring their outputs
+    # skipped cases still bring their outputs, and their balances, from the files
     assert np.isfinite(tree["history"].ds["kinetic_energy"].values[:3, :121]).all()
+    np.testing.assert_allclose(root["balance"].values[:3], ran[:3], rtol=1e-12)
 
 
 def test_the_combined_results_equal_the_cases_run_one_by_one(swept, tmp_path):
@@ -310,7 +314,7 @@ def test_a_case_whose_energy_balance_is_off_is_ok_with_a_warning(tmp_path):
     it carries none."""
     import tomllib
 
-    from tsph_core.sweeps import run_case
+    from tsph_core.sweeps import file_balance, run_case
 
     data = tomllib.loads((ROOT / "examples" / "soil_half.toml").read_text())
     data["geometry"].update(nx=11, ny=21)
@@ -321,6 +325,8 @@ def test_a_case_whose_energy_balance_is_off_is_ok_with_a_warning(tmp_path):
     assert abs(forced["balance"] - 1) > 0.05
     assert forced["warning"].startswith("the energy balance") and \
         f"{forced['balance']:.4g}" in forced["warning"]
+    # the same balance from the file's history, as for a case a rerun skips
+    assert file_balance(tmp_path / "forced.nc") == pytest.approx(forced["balance"], rel=1e-12)
     data["output"]["file"] = str(tmp_path / "default.nc")
     default = run_case(data)
     assert default["status"] == "ok" and abs(default["balance"] - 1) < 0.05

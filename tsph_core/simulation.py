@@ -85,6 +85,17 @@ BYTES_PER_PARTICLE = 6_000
 BALANCE_WARNING = 0.05
 
 
+def balance_warning(balance: float) -> str:
+    """The text of :meth:`Simulation.balance_warning` for an energy balance
+    ``balance``: ``""`` within :data:`BALANCE_WARNING` of 1 (or NaN)."""
+    if not (math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING):
+        return ""
+    return (f"the energy balance (K + U - U0 + D_vp + E_hg + D_filter) / (W + W_c) is "
+            f"{balance:.4g} at the end, more than {100 * BALANCE_WARNING:g} % from 1: the "
+            f"step created or lost energy that it does not account for, and the fields "
+            f"are not to be trusted (history; docs/analysis.md, docs/stability.md)")
+
+
 def available_memory() -> int | None:
     """Memory the system can give without swapping [bytes] (MemAvailable on
     Linux; free physical pages elsewhere), or None when unknown."""
@@ -245,13 +256,7 @@ class Simulation:
         viscoplastic source caps a growing step instead of letting it blow
         up (docs/stability.md).  ``tsph run`` prints it; a sweep keeps it
         per case (``warning`` in the combined file)."""
-        balance = self.balance()
-        if not (math.isfinite(balance) and abs(balance - 1.0) > BALANCE_WARNING):
-            return ""
-        return (f"the energy balance (K + U - U0 + D_vp + E_hg + D_filter) / (W + W_c) is "
-                f"{balance:.4g} at the end, more than {100 * BALANCE_WARNING:g} % from 1: the "
-                f"step created or lost energy that it does not account for, and the fields "
-                f"are not to be trusted (history; docs/analysis.md, docs/stability.md)")
+        return balance_warning(self.balance())
 
     def physical_balance(self) -> float:
         """``(K + U - U0 + D_vp + E_hg) / W``: the balance without the filter's

@@ -556,6 +556,25 @@ def _history_like(ds):
 SMALL = ("history", "probes", "bands")
 
 
+def file_balance(path) -> float:
+    """The energy balance of :meth:`tsph_core.Simulation.balance` from the
+    last row of a result's history (NaN without a history or without
+    work): ``(K + U - U0 + D_vp + E_hg + D_filter) / (W + W_c)``, U0 the
+    strain energy of the first row.  For the cases a sweep skips."""
+    from .recorder import open_result
+
+    with open_result(path) as tree:
+        if "history" not in tree.children:
+            return float("nan")
+        h = tree["history"].to_dataset()
+        last = h.isel(time=-1)
+        stored = float(last["kinetic_energy"] + last["strain_energy"]
+                       - h["strain_energy"][0] + last["filter_dissipation"])
+        stored += sum(float(last[k]) for k in ("vp_dissipation", "hourglass_energy") if k in h)
+        work = float(last["external_work"] + last["constraint_work"])
+    return stored / work if work else float("nan")
+
+
 def collect(path, names) -> dict:
     """The outputs ``names`` (of :data:`COLLECT`) of the result file ``path``,
     as datasets read into memory; the file is closed on return (a file that
@@ -604,6 +623,7 @@ def combine(plan: Plan, results: dict[str, dict]):
     import xarray as xr
 
     from . import __version__
+    from .simulation import balance_warning
 
     pts = plan.points
     keys = list(dict.fromkeys(k for p in pts for k in p.settings))
@@ -633,7 +653,8 @@ def combine(plan: Plan, results: dict[str, dict]):
                     {"long_name": "the Dask worker that ran the case (empty: not run now)"}),
          "balance": ("case", np.array([float(r.get("balance", np.nan)) for r in res]),
                      {"units": "1", "long_name": "counted energy balance at the end, "
-                      "tsph_core.Simulation.balance (NaN: failed, or not run now)"}),
+                      "tsph_core.Simulation.balance (of a skipped case, from its file's "
+                      "history; NaN: failed, or no history)"}),
          "warning": ("case", np.array([r.get("warning", "") for r in res], dtype=object),
                      {"long_name": "why a completed case is not to be trusted (the energy "
                                    "balance ends more than 5 % from 1), or empty"})},
@@ -649,6 +670,9 @@ def combine(plan: Plan, results: dict[str, dict]):
         got = dict(r.get("outputs", {}))  # what the task brought back
         if r["status"] != "failed":
             try:
+                if r["status"] == "skipped":  # its balance, from its file
+                    root["balance"][k] = file_balance(p.path)
+                    root["warning"][k] = balance_warning(float(root["balance"][k]))
                 got.update(collect(p.path, [n for n in names if n not in got]))
             except Exception as exc:  # noqa: BLE001 - an unreadable file fails its case only
                 root["status"][k] = "failed"
