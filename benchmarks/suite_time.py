@@ -6,8 +6,9 @@ does, each time on a new, empty ``NUMBA_CACHE_DIR`` (what a fresh clone
 has), in three settings, in turn, for ``--rounds`` rounds, so that they are
 compared on the same noisy machine:
 
-- ``default``: the suite's settings (``-n 2``, pyproject.toml;
-  passive OpenMP waiting and one OpenBLAS thread per worker, tests/conftest.py);
+- ``default``: the suite's settings (``-n 2 --dist loadgroup``,
+  pyproject.toml; passive OpenMP waiting, one OpenBLAS thread and one
+  numba thread per worker, tests/conftest.py);
 - ``serial``: ``-n 0``, one process, as the suite ran before;
 - ``two workers, by file``: ``--dist loadfile``, each test file's tests on
   one worker, so that module fixtures and per-process memos are not
