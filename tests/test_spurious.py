@@ -98,6 +98,12 @@ def test_run_summary_warns_above_one_percent(capsys):
     cli._warn_spurious(sim)
     err = capsys.readouterr().err
     assert "spurious-mode energy" in err and "warning" in err
+    # the two parts, which add up to the whole, each against the strain energy
+    real, virtual = sim.spurious_parts()
+    assert real + virtual == pytest.approx(sim.spurious_energy(), rel=1e-12)
+    assert virtual > 10 * real  # the zig-zag is a displacement pattern
+    printed = float(err.split("hourglass strain at the virtual particles ")[1].split()[0])
+    assert printed == pytest.approx(100 * virtual / sim.strain_energy(), rel=0.05)
     # and it says where: on the free side x = 1, or the virtual column next to it
     at = float(err.split("spacings of x = (")[1].split(",")[0])
     assert at >= 1.0 - 0.5 / (N - 1) - 1e-3  # printed to four digits

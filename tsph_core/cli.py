@@ -223,18 +223,30 @@ SPURIOUS_WARNING = 0.01
 
 def _warn_spurious(sim) -> None:
     """Warn (on stderr, whatever --quiet says) when the energy in the patterns
-    the virtual particles cannot see exceeds 1 % of the strain energy, and
-    say where most of it sits."""
-    spurious, strain = sim.spurious_energy(), sim.strain_energy()
+    the virtual particles cannot see exceeds 1 % of the strain energy, say
+    how much of it is in the velocity and stress patterns and how much in
+    the hourglass strain (which the elastic stiffness overstates where the
+    material has yielded: benchmarks/spurious_split.py), and where most of
+    it sits."""
+    strain = sim.strain_energy()
+    real, virtual = sim.spurious_parts()
+    spurious = real + virtual
     if strain > 0 and spurious > SPURIOUS_WARNING * strain:
-        ratio = spurious / strain
-        size = f"{ratio:.3g} times" if ratio >= 1 else f"{100 * ratio:.2g} % of"
+
+        def size(e):
+            return f"{e / strain:.3g} times" if e >= strain else f"{100 * e / strain:.2g} % of"
+
         at, near = sim.spurious_peak()
         where = ", ".join(f"{c:.4g}" for c in at)
+        overstated = (" (which overstates it where the material has yielded)"
+                      if sim.model.has_source else "")
         print(f"tsph: warning: spurious-mode energy (checkerboard and odd-even lattice "
-              f"patterns) is {size} the strain energy at the end, above "
-              f"{100 * SPURIOUS_WARNING:g} %; {100 * near:.0f} % of it lies within three "
-              f"spacings of x = ({where}) m, where the fields are not to be trusted "
+              f"patterns) is {size(spurious)} the strain energy at the end, above "
+              f"{100 * SPURIOUS_WARNING:g} %: the real particles' velocity and stress "
+              f"patterns hold {size(real)} the strain energy, and the hourglass strain at "
+              f"the virtual particles {size(virtual)} it, weighed with the elastic "
+              f"stiffness{overstated}; {100 * near:.0f} % of the whole lies within "
+              f"three spacings of x = ({where}) m, where the fields are not to be trusted "
               f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
 
 

@@ -325,6 +325,16 @@ class Simulation:
         return self.integrator.spurious_energy(r.velocity, r.stress, self.displacement,
                                                self.strain)
 
+    def spurious_parts(self) -> tuple[float, float]:
+        """:meth:`spurious_energy` in its two parts [J/m in 2D]: the real
+        particles' velocity and stress patterns, and the virtual particles'
+        hourglass strain weighed with the elastic stiffness
+        (:func:`tsph_core.energy.spurious_shares`)."""
+        r = self.real
+        real, virtual = self.integrator.spurious_shares(r.velocity, r.stress, self.displacement,
+                                                        self.strain)
+        return float(real.sum()), float(virtual.sum())
+
     def spurious_peak(self, radius: float = 3.0) -> tuple[np.ndarray, float]:
         """Where the spurious-mode energy sits: the position [m] of the particle
         (real or virtual) with the largest share of :meth:`spurious_energy`, and
