@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+import setups
 import tsph_core as tsph
 from fe_reference import column, fe_boundary, fo, rms, tsph_case
 from tsph_core.integrator import TaylorIntegrator
@@ -53,13 +54,16 @@ from tsph_core.stability import spectral_radius, step_matrix
 
 OUT = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 NU = 0.3
-RUNS = [  # (variant, lattice nx, filter_strength or None for the default, times)
-    ("shipped", 21, None, (0.1, 0.2, 0.4, 0.6)),
-    ("first", 21, None, (0.1, 0.2, 0.4, 0.6)),
-    ("second", 21, None, (0.1, 0.2, 0.4, 0.6)),
-    ("first", 21, 0.0, (0.1, 0.2, 0.4, 0.6)),
-    ("shipped", 41, None, (0.1, 0.2)),
-    ("first", 41, None, (0.1, 0.2)),
+RUNS = [  # (variant, lattice nx, filter_strength (None: the default), hourglass kappa, times)
+    ("shipped", 21, None, 0.0, (0.1, 0.2, 0.4, 0.6)),
+    ("first", 21, None, 0.0, (0.1, 0.2, 0.4, 0.6)),
+    ("second", 21, None, 0.0, (0.1, 0.2, 0.4, 0.6)),
+    ("first", 21, 0.0, 0.0, (0.1, 0.2, 0.4, 0.6)),
+    ("shipped", 21, None, 1.0, (0.1, 0.2, 0.6)),
+    ("first", 21, None, 1.0, (0.1, 0.2, 0.6)),
+    ("shipped", 41, None, 0.0, (0.1, 0.2)),
+    ("first", 41, None, 0.0, (0.1, 0.2)),
+    ("first", 41, None, 1.0, (0.1, 0.2)),
 ]
 
 
@@ -93,10 +97,47 @@ class FollowingSide(TaylorIntegrator):
         v[b] = new
 
 
-def simulation(variant, nx, end, filter_strength=None, cfl=None):
+class FollowingEnd(TaylorIntegrator):
+    """The reference step, then the free right end's velocity from the
+    particle next to it (1D: E dv/dx = 0 there)."""
+
+    def _taylor_step(self, t, dt, velocity, stress, state, model):
+        super()._taylor_step(t, dt, velocity, stress, state, model)
+        v_end = velocity[-2].copy()
+        vol = self.scene.real.volume[-1]
+        self.channels[1] += 0.5 * self.density * vol * float(v_end @ v_end
+                                                              - velocity[-1] @ velocity[-1])
+        velocity[-1] = v_end
+
+
+def reflection(variant, n, cfl=0.5):
+    """L2 velocity error of the sin^4 pulse after it reflects off a free end."""
+    c = np.sqrt(setups.E / setups.RHO)
+    t = np.linspace(0.0, 0.2 * setups.L / c, 10001)
+    load = {"kind": "table", "t": list(t) + [1e3],
+            "values": list(setups.pulse(c * t, 4)) + [0.0]}
+    case = tsph.Case(
+        geometry={"kind": "bar", "length": setups.L, "n": n},
+        material={"model": "linear_elastic", "density": setups.RHO, "E": setups.E,
+                  "nu": setups.NU},
+        time={"end": 1.4 * setups.L / c, "cfl": cfl},
+        boundary=[{"side": "left", "velocity": {"x": load}}],
+        numerics={"backend": "reference"})
+    sim = tsph.Simulation(case)
+    assert np.isclose(sim.real.x[-1, 0], setups.L)
+    if variant != "shipped":
+        sim.integrator.__class__ = FollowingEnd
+    sim.advance()
+    x = sim.real.x[:, 0]
+    exact = (setups.pulse(c * sim.time - x, 4)
+             + setups.pulse(c * sim.time - 2 * setups.L + x, 4))
+    return float(np.sqrt(np.sum(sim.real.volume * (sim.real.velocity[:, 0] - exact) ** 2)))
+
+
+def simulation(variant, nx, end, filter_strength=None, cfl=None, kappa=0.0):
     case = tsph_case("soil_elastic.toml", nx, end)
     data = case.model_dump(by_alias=True)
-    data["numerics"]["backend"] = "reference"
+    data["numerics"].update(backend="reference", hourglass=kappa)
     if filter_strength is not None:
         data["numerics"]["filter_strength"] = filter_strength
     if cfl is not None:
@@ -110,8 +151,8 @@ def simulation(variant, nx, end, filter_strength=None, cfl=None):
     return sim
 
 
-def compare(fe, times, variant, nx, strength):
-    sim = simulation(variant, nx, max(times), strength)
+def compare(fe, times, variant, nx, strength, kappa):
+    sim = simulation(variant, nx, max(times), strength, kappa=kappa)
     x, y = sim.real.x.T
     low, _ = column(x, y)
     inner = low - 1  # one column in
@@ -127,7 +168,8 @@ def compare(fe, times, variant, nx, strength):
         s_fe = fe.stress_at(sim.real.x, k)
         u, v, s = sim.displacement, sim.real.velocity, sim.real.stress
         rows.append({"variant": variant, "lattice": f"{nx} x {2 * nx - 1}",
-                     "filter_strength": sim.case.numerics.filter_strength, "t": t,
+                     "filter_strength": sim.case.numerics.filter_strength,
+                     "hourglass": kappa, "t": t,
                      "ux_ratio_side": (u[low, 0] / u_fe[low, 0]).round(3).tolist(),
                      "ux_ratio_inner": (u[inner, 0] / u_fe[inner, 0]).round(3).tolist(),
                      "rms_ux_all": rms(u[:, 0], u_fe[:, 0], every),
@@ -154,14 +196,14 @@ def main():
         f"FE 40 x 80 Q9 to {max(all_times)} s in {time.perf_counter() - t0:.0f} s")
     say("elastic half sample, smooth load; tsph / FE for u_x at rows 1-5 above the fixed corner, "
         "on the free side and one column in; relative RMS errors; (K + U + D) / W")
-    say(f"{'variant':>8} {'lattice':>8} {'filter':>6} {'t':>4} {'side, rows 1-5':>30} "
+    say(f"{'variant':>8} {'lattice':>8} {'filter':>6} {'kappa':>5} {'t':>4} {'side, rows 1-5':>30} "
         f"{'one column in':>30} {'ux all':>7} {'ux far':>7} {'vy all':>7} {'vy far':>7} "
         f"{'syy off':>7} {'balance':>7}")
     results = []
-    for variant, nx, strength, times in RUNS:
-        for r in compare(fe, times, variant, nx, strength):
+    for variant, nx, strength, kappa, times in RUNS:
+        for r in compare(fe, times, variant, nx, strength, kappa):
             results.append(r)
-            say(f"{variant:>8} {r['lattice']:>8} {r['filter_strength']:>6g} {r['t']:>4g} "
+            say(f"{variant:>8} {r['lattice']:>8} {r['filter_strength']:>6g} {kappa:>5g} {r['t']:>4g} "
                 f"{' '.join(f'{q:5.2f}' for q in r['ux_ratio_side']):>30} "
                 f"{' '.join(f'{q:5.2f}' for q in r['ux_ratio_inner']):>30} "
                 f"{r['rms_ux_all']:>7.4f} {r['rms_ux_far']:>7.4f} {r['rms_vy_all']:>7.4f} "
@@ -174,10 +216,22 @@ def main():
         radii[variant] = [spectral_radius(step_matrix(simulation(variant, 11, 0.1, cfl=c))) - 1
                           for c in (0.1, 0.5, 0.9)]
         say(f"{variant:>8} " + " ".join(f"{r:>+10.1e}" for r in radii[variant]))
+    say()
+    say("1D sin^4 pulse reflected off a free end, t = 1.4 L/c: L2 velocity error (rate)")
+    bar = {}
+    ns = (101, 201, 401, 801)
+    say(f"{'variant':>8} " + " ".join(f"{n:>16}" for n in ns))
+    for variant in ("shipped", "first"):
+        bar[variant] = [reflection(variant, n) for n in ns]
+        e = bar[variant]
+        say(f"{variant:>8} " + " ".join(
+            f"{e[k]:>9.2e}" + (f" ({np.log2(e[k - 1] / e[k]):.2f})" if k else " " * 7)
+            for k in range(len(ns))))
     OUT.mkdir(exist_ok=True)
     (OUT / "free_side_extrapolation.json").write_text(json.dumps(
         {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
-         "runs": results, "radius_minus_one": radii, "cfl": [0.1, 0.5, 0.9]}, indent=1))
+         "runs": results, "radius_minus_one": radii, "cfl": [0.1, 0.5, 0.9],
+         "bar_reflection": {"n": list(ns), "l2_velocity_error": bar}}, indent=1))
     (OUT / "free_side_extrapolation.txt").write_text("\n".join(lines) + "\n")
 
 
