@@ -231,6 +231,87 @@ def is_free(tc: TractionConstraint) -> bool:
     return tc.value is _zero
 
 
+@dataclass(frozen=True)
+class Following:
+    """The free sides' particles whose velocity follows the interior
+    (``[numerics] free_side = "follow"``; docs/numerics.md, "A free side that
+    follows the interior").
+
+    After every step a particle ``b`` of a side with no constraint but zero
+    traction (every component free), its two corner particles left out, takes
+
+        v_b = v_i + s d g,    g_a = -(D_at / D_aa) dv_t/dt,    g_t = -dv_a/dt,
+
+    where ``i`` is the particle one spacing in, ``s e_a`` the side's outward
+    normal, ``t`` the tangential axis, and the tangential derivatives are
+    central differences along the side at ``i``: the traction-free
+    conditions in rate form, ``sigma_dot_aa = sigma_dot_at = 0`` for the
+    elastic matrix ``D``, with the normal derivative one-sided to first
+    order (the second-order one-sided form is unstable, measured in
+    benchmarks/free_side_extrapolation.py).  All sides are updated from the
+    velocities before the update.  For an elastic solid, or the elastic
+    update of the split coupling, these are the exact rate conditions; where
+    a free-side particle flows they leave out its viscoplastic rate."""
+
+    particles: np.ndarray  # b
+    inner: np.ndarray  # i
+    ahead: np.ndarray  # i's neighbours along the side, forward and back
+    behind: np.ndarray
+    axis: np.ndarray  # a of each b
+    sign: np.ndarray  # s of each b
+    ratio: np.ndarray  # D_at / D_aa of each b
+    spacing: float
+
+    def apply(self, velocity: np.ndarray, volume: np.ndarray, density: float) -> tuple[float, np.ndarray]:
+        """Overwrite the followers' velocity; returns the kinetic energy that
+        changed, ``1/2 rho sum V_b (|v_b'|^2 - |v_b|^2)`` (counted as the work of
+        the velocity constraints), and ``v_b' - v_b``."""
+        b, rows, a = self.particles, np.arange(self.particles.size), self.axis
+        t = 1 - a
+        grad = (velocity[self.ahead] - velocity[self.behind]) / (2.0 * self.spacing)
+        new = velocity[self.inner].copy()
+        step = self.sign * self.spacing
+        new[rows, a] -= step * self.ratio * grad[rows, t]
+        new[rows, t] -= step * grad[rows, a]
+        change = new - velocity[b]
+        work = 0.5 * density * float(np.sum(volume[b][:, None] * (new ** 2 - velocity[b] ** 2)))
+        velocity[b] = new
+        return work, change
+
+
+def following(scene: Scene, boundary: BoundaryConditions, elastic: np.ndarray) -> Following:
+    """The :class:`Following` particles of a 2D rectangle's free sides: the
+    sides on which every component is traction-free and none is prescribed."""
+    if scene.dim != 2:
+        raise ValueError("a free side that follows the interior is for 2D lattices")
+    free: dict[str, int] = {}
+    for tc in boundary.traction:
+        if is_free(tc):
+            free[tc.side] = free.get(tc.side, 0) + 1
+    step = {"left": 1, "right": -1, "bottom": None, "top": None}
+    nx = scene.sides["bottom"].size
+    step["bottom"], step["top"] = nx, -nx
+    parts = {k: [] for k in ("b", "i", "ahead", "behind", "axis", "sign", "ratio")}
+    for side, idx in scene.sides.items():
+        if free.get(side, 0) != 2:
+            continue
+        normal = np.array(NORMALS[side][:2])
+        a = int(np.flatnonzero(normal)[0])
+        inner = idx + step[side]
+        k = np.arange(1, idx.size - 1)
+        parts["b"].append(idx[k])
+        parts["i"].append(inner[k])
+        parts["ahead"].append(inner[k + 1])
+        parts["behind"].append(inner[k - 1])
+        parts["axis"].append(np.full(k.size, a))
+        parts["sign"].append(np.full(k.size, normal[a]))
+        parts["ratio"].append(np.full(k.size, elastic[a, 1 - a] / elastic[a, a]))
+    cat = {key: (np.concatenate(v) if v else np.zeros(0)) for key, v in parts.items()}
+    ints = {key: cat[key].astype(np.int64) for key in ("b", "i", "ahead", "behind", "axis")}
+    return Following(ints["b"], ints["i"], ints["ahead"], ints["behind"], ints["axis"],
+                     cat["sign"].astype(float), cat["ratio"].astype(float), scene.spacing)
+
+
 def predictor_cells(scene: Scene, boundary: BoundaryConditions) -> np.ndarray:
     """The virtual particles whose step-1 support holds a particle of a side
     with a prescribed traction component (free, symmetry or loaded): where

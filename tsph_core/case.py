@@ -174,6 +174,18 @@ class Numerics(_Strict):
         "2D only; with its stiffest pattern turning by sqrt(5.09 kappa) c dt / spacing <= 1.8 "
         "per step (kappa <= 1 up to cfl 0.79; docs/numerics.md) [-]",
     )
+    free_side: Literal["momentum", "follow"] = Field(
+        default="momentum",
+        description="the velocity of a free side (a side with no constraint: every "
+        "component traction-free), its corner particles left out: 'momentum' (default), "
+        "its own momentum balance in step 2 with the boundary closure; 'follow', after every "
+        "step the velocity of the particle one spacing in plus the normal derivative that "
+        "the traction-free conditions give in rate form (exact for an elastic solid; where "
+        "a free-side particle flows it leaves out the viscoplastic rate). On the elastic "
+        "half sample against finite elements, follow takes 2.8 times off the u_x error and "
+        "2 times off v_y, but the clamped/free corner's odd-even mode stays on the first "
+        "two rows (docs/numerics.md, \"A free side that follows the interior\"); 2D only",
+    )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
         description="'compiled': the fused, threaded Numba step with per-particle source "
@@ -312,6 +324,17 @@ class Case(_Strict):
             raise ValueError("numerics.hourglass: the hourglass control is for 2D lattices "
                              "(a bar has no corner modes, and in 1D it is unstable at cfl "
                              "0.9); set it to 0")
+        if bar and self.numerics.free_side == "follow":
+            raise ValueError("numerics.free_side: 'follow' is for 2D lattices (a bar's free "
+                             "end keeps its own momentum balance); use 'momentum'")
+        if (self.numerics.free_side == "follow" and cls.has_source
+                and self.numerics.source_coupling != "split"):
+            raise ValueError("numerics.free_side: 'follow' with a model that has a source "
+                             "needs source_coupling = \"split\": its traction-free rate "
+                             "conditions are elastic, exact for the split coupling's elastic "
+                             "update but not where the taylor coupling's source acts inside "
+                             "the step (at gamma = 2 the bands turned by 3-4 degrees; "
+                             "docs/numerics.md)")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
                              "(geometry.hypothesis = \"plane_strain\")")

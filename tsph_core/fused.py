@@ -40,7 +40,7 @@ import numpy as np
 from numba import prange, types
 
 from . import jitcache, pointwise, source
-from .boundary import is_free, predictor_cells
+from .boundary import following, is_free, predictor_cells
 from .integrator import held_stiffness
 from .pointwise import (CHUNK as SOURCE_CHUNK, MAX_STEPS, OK, TOO_MANY_STEPS,
                         _abs_max, _components_to_tensor, _copy_stiffness, _kernel_at, _relax_at,
@@ -1018,6 +1018,9 @@ class CompiledIntegrator:
             self._virtual_id = np.zeros(nv, dtype=np.int64)
             self._virtual_volume, self._virtual_work = np.zeros(nv), np.zeros(nv)
         self.compliance = np.linalg.inv(elastic)
+        #: the free sides' particles that follow the interior, or None
+        self._following = (following(scene, boundary, elastic)
+                           if self.numerics.free_side == "follow" else None)
         self._spurious_bufs = None
         #: the elastic phases this run calls: serial for a small scene
         entries = scene.rv.indices.size + scene.vr.indices.size
@@ -1135,12 +1138,15 @@ class CompiledIntegrator:
             self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
+            self._follow(dt, velocity, displacement)
             self.dissipated = 0.0
         elif self._taylor_coupling:
             self._taylor(t, dt, velocity, stress, state, displacement, strain)
+            self._follow(dt, velocity, displacement)
         else:
             first = self._relax(t, stress, state, 0.5 * dt)
             self._elastic(t, dt, velocity, stress, displacement, strain)
+            self._follow(dt, velocity, displacement)
             second = self._relax(t + dt, stress, state, 0.5 * dt)
             impose(*self._impose, self._slots_end.values(t + dt), velocity, stress)
             self.dissipated = first + second
@@ -1152,6 +1158,19 @@ class CompiledIntegrator:
 
     def power(self, velocity, stress) -> float:
         return boundary_power(*self._power, velocity, stress)
+
+    def _follow(self, dt, velocity, displacement):
+        """The free sides' velocity from the interior (``free_side = "follow"``,
+        :class:`tsph_core.boundary.Following`), after the step's phases: its
+        kinetic energy change is constraint work, and the displacement the
+        phases advanced with the old end velocity takes the trapezoidal
+        rule's share of the change."""
+        f = self._following
+        if f is None:
+            return
+        work, change = f.apply(velocity, self.scene.real.volume, self.density)
+        self.channels[1] += work
+        displacement[f.particles] += 0.5 * dt * change
 
     def _predictor_data(self, t, dt):
         """``(f_now, f_rate)`` of :func:`predict`: the closure's prescribed values

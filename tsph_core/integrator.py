@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import energy, source
-from .boundary import BoundaryConditions, predictor_cells
+from .boundary import BoundaryConditions, following, predictor_cells
 from .operators import csr_max
 from .scene import Scene
 
@@ -100,6 +100,9 @@ class StepOptions:
     #: (:meth:`TaylorIntegrator._step1_velocity`; the case file's "auto" is
     #: resolved by Simulation)
     predictor: str = "closed"
+    #: the free sides' velocity: "momentum" or "follow"
+    #: (:class:`tsph_core.boundary.Following`)
+    free_side: str = "momentum"
 
 
 class TaylorIntegrator:
@@ -157,6 +160,9 @@ class TaylorIntegrator:
             scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
             self.wave_speed) if self.numerics.hourglass else None
         self._kick = hourglass.kick
+        #: the free sides' particles that follow the interior, or None
+        self._following = (following(scene, boundary, elastic)
+                           if self.numerics.free_side == "follow" else None)
 
     def spurious_energy(self, velocity, stress, displacement, strain) -> float:
         """The spurious-mode energy, :func:`tsph_core.energy.spurious`."""
@@ -300,6 +306,8 @@ class TaylorIntegrator:
             self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (value ** 2 - v ** 2))
             velocity[vc.indices, vc.component] = value
         self.boundary.impose(t + dt, velocity, stress)
+        if self._following is not None:  # its kinetic energy change: constraint work
+            self.channels[1] += self._following.apply(velocity, V, rho)[0]
 
     def _step1_velocity(self, t, dt, u_v, g):
         """Step 1's velocity predictor ``v_half = N_rv v + dt/2 a`` from the
