@@ -24,10 +24,11 @@ elements, whose nodes are twice as dense as the particles (21 x 41 by
 default; ``--lattices 21 41`` adds 41 x 81).
 
     python benchmarks/fe_reference.py [--lattices 21 41 81] [--fe-elements 80]
-    python benchmarks/fe_reference.py --gamma 2 [--lattices 21 41]
+    python benchmarks/fe_reference.py --gamma 2 [--lattices 21 41] [--follow]
 
 Writes benchmarks/results/fe_reference.json (elastic) or
-fe_reference_gamma2.json (a list, one entry per lattice).  Times: FE 40 x 80
+fe_reference_gamma2.json (a list, one entry per lattice; with ``--follow``,
+the split coupling and ``free_side = "follow"``, fe_reference_gamma2_follow.json).  Times: FE 40 x 80
 elements elastic about 15 s; tsph 41 x 81 to 0.2 s about 40 s; the gamma = 2
 FE run about 80 s at 20 x 40 elements and about 10 minutes at 40 x 80 (this
 2-core machine).
@@ -159,11 +160,21 @@ def print_elastic(res):
                   + ", ".join(f"{k[4:]} {v:.2f}" for k, v in rates.items()))
 
 
-def viscoplastic(gamma, nx, fe_elements):
+#: the viscoplastic FE runs, by (gamma, elements): one run serves every tsph
+#: variant compared with it in a process
+_FE_RUNS: dict = {}
+
+
+def viscoplastic(gamma, nx, fe_elements, numerics=None):
+    """soil_half at ``gamma`` on an nx x (2 nx - 1) lattice against FE
+    ``fe_elements`` x ``2 fe_elements`` Q9 elements, at t = 0.1 s;
+    ``numerics`` overrides the case's ``[numerics]`` keys."""
     from tsph_core.bands import find_bands
     from tsph_models.perzyna_cam_clay import PerzynaCamClay
 
     case = tsph_case("soil_half.toml", nx, 0.1, material={"gamma": gamma})
+    for key, value in (numerics or {}).items():
+        setattr(case.numerics, key, value)
     t0 = time.perf_counter()
     sim = tsph.Simulation(case)
     sim.advance()
@@ -171,8 +182,11 @@ def viscoplastic(gamma, nx, fe_elements):
     names = [sv.name for sv in sim.model.state]
     prm = PerzynaCamClay.Parameters(**case.material.model_dump(exclude={"model"}, by_alias=True))
     t0 = time.perf_counter()
-    fe = fo.run(0.5, 1.0, fe_elements, 2 * fe_elements, boundary=fe_boundary(), t_out=(0.1,),
-                model=PerzynaCamClay, parameters=prm, rtol=1e-5)
+    if (gamma, fe_elements) not in _FE_RUNS:
+        _FE_RUNS[gamma, fe_elements] = fo.run(
+            0.5, 1.0, fe_elements, 2 * fe_elements, boundary=fe_boundary(), t_out=(0.1,),
+            model=PerzynaCamClay, parameters=prm, rtol=1e-5)
+    fe = _FE_RUNS[gamma, fe_elements]
     fe_wall = time.perf_counter() - t0
     pts = sim.real.x
     x, y = pts.T
@@ -225,12 +239,41 @@ def viscoplastic(gamma, nx, fe_elements):
     return out
 
 
+def band_summary(r) -> dict:
+    """The measures of issue 9's acceptance 6 from a :func:`viscoplastic`
+    result, tsph's and FE's side by side."""
+    return {"inclination_deg": [b["inclination_deg"] for b in r["tsph"]["bands"]],
+            "fe_inclination_deg": [b["inclination_deg"] for b in r["fe"]["bands"]],
+            "axis_y": r["tsph"]["axis_y"], "fe_axis_y": r["fe"]["axis_y"],
+            "band_mean_ebar": r["tsph"]["band_mean_ebar"],
+            "fe_band_mean_ebar": r["fe"]["band_mean_ebar"],
+            "syy_rel_error": (np.array(r["syy_tsph"]) / np.array(r["syy_fe"]) - 1).tolist(),
+            "counted_balance": r["tsph"]["counted_balance"]}
+
+
+def band_line(row) -> str:
+    """One line of a :func:`band_summary`: inclination [deg], axis crossing
+    [m], band-mean ebar_vp (lower / upper band, FE in brackets), sigma_yy
+    error at the probes [%], the counted balance."""
+    def pair(a, b, f):
+        return " / ".join(f"{f(p)} ({f(q)})" for p, q in zip(a, b))
+
+    return (f"{pair(row['inclination_deg'], row['fe_inclination_deg'], lambda v: f'{v:.1f}')}; "
+            f"{pair(row['axis_y'], row['fe_axis_y'], lambda v: f'{v:.3f}')}; "
+            f"{pair(row['band_mean_ebar'], row['fe_band_mean_ebar'], lambda v: f'{v:.3f}')}; "
+            f"{' '.join(f'{100 * e:+.1f}' for e in row['syy_rel_error'])}; "
+            f"balance {row['counted_balance']:.4f}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--lattices", type=int, nargs="+", default=None,
                     help="lattices nx (default: 21 41 elastic, 21 viscoplastic)")
     ap.add_argument("--fe-elements", type=int, default=40)
     ap.add_argument("--gamma", type=float, default=None)
+    ap.add_argument("--follow", action="store_true",
+                    help="viscoplastic: source_coupling = split and free_side = follow "
+                    "(docs/numerics.md, \"A free side that follows the interior\")")
     a = ap.parse_args()
     results = ROOT / "benchmarks" / "results"
     if a.gamma is None:
@@ -239,10 +282,13 @@ def main():
         (results / "fe_reference.json").write_text(json.dumps({"elastic": res}, indent=1))
     else:
         res = []
+        numerics = {"source_coupling": "split", "free_side": "follow"} if a.follow else None
         for nx in a.lattices or [21]:
-            res.append(viscoplastic(a.gamma, nx, nx - 1))
+            res.append(viscoplastic(a.gamma, nx, nx - 1, numerics))
+            res[-1]["numerics"] = numerics or {}
             print(json.dumps(res[-1], indent=1), flush=True)
-        (results / f"fe_reference_gamma{a.gamma:g}.json").write_text(
+        suffix = "_follow" if a.follow else ""
+        (results / f"fe_reference_gamma{a.gamma:g}{suffix}.json").write_text(
             json.dumps({"viscoplastic": res}, indent=1))
 
 

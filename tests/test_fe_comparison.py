@@ -133,6 +133,40 @@ def test_the_hourglass_control_removes_the_zig_zag(pair):
     assert abs(sim.balance() - 1) < 2e-3
 
 
+def test_a_free_side_that_follows_the_interior_is_closer_to_fe(pair):
+    """``[numerics] free_side = "follow"`` (tsph_core.boundary.Following):
+    the free side's velocity from the particle one spacing in and the
+    traction-free conditions in rate form.  Measured against this FE at
+    21 x 41, t = 0.1 s: u_x over all particles 0.045 (0.126 with the
+    default), v_y 0.0070 (0.0144); tsph / FE for u_x at the first five
+    particles above the fixed corner 2.13 / 0.88 / 1.15 / 1.02 / 1.05
+    (5.83 / 0.18 / 1.84 / 1.07 / 1.14).  The first two rows still alternate
+    about FE: issue 9 acceptance 1 does not hold with it either."""
+    sim0, fe = pair
+    case = tsph_case("soil_elastic.toml", 21, T)
+    case.numerics.free_side = "follow"
+    sim = tsph.Simulation(case)
+    sim.advance()
+    pts = sim.real.x
+    x, y = pts.T
+    u_fe, v_fe = fe.displacement_at(pts, 0), fe.velocity_at(pts, 0)
+    every = np.ones(len(x), dtype=bool)
+    for s, ux, vy in ((sim, 0.055, 0.009), (sim0, None, None)):
+        e_u = rms(s.displacement[:, 0], u_fe[:, 0], every)
+        e_v = rms(s.real.velocity[:, 1], v_fe[:, 1], every)
+        if ux is not None:
+            assert e_u < ux and e_v < vy
+        else:  # the default, for scale
+            assert e_u > 0.1 and e_v > 0.012
+    low, high = fe_column(x, y)
+    for rows in (low, high):
+        ratio = sim.displacement[rows, 0] / u_fe[rows, 0]
+        assert np.all(np.abs(ratio[2:] - 1) < 0.2), ratio  # rows 3-5
+        assert 1.5 < ratio[0] < 3.0, ratio  # the corner mode that stays
+    # the overwrite's kinetic energy is counted: the balance still closes
+    assert abs(sim.balance() - 1) < 3e-3
+
+
 @pytest.mark.stress
 def test_gamma_2_bands_match_fe():
     """Issue 9 acceptance 6 at 21 x 41, what holds there (about 2 min):
@@ -156,6 +190,19 @@ def test_gamma_2_bands_match_fe():
         assert abs(r["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.03
     # and the sample is loaded alike: sigma_yy at the probes within 5 %
     np.testing.assert_allclose(r["syy_tsph"], r["syy_fe"], rtol=0.05)
+    # with the split coupling and a free side that follows the interior
+    # (docs/numerics.md) every target holds at 21 x 41.  Measured: 46.5 / 47.1
+    # deg, 0.556 / 0.438 m, band means 0.214 / 0.219 (10 % low), sigma_yy
+    # +2.3, +2.7, +0.5 %; with split and the default free side 0.025 m and
+    # -3.9 % miss, as with taylor
+    f = viscoplastic(2.0, 21, 20, numerics={"source_coupling": "split", "free_side": "follow"})
+    assert f["fe"] == r["fe"]  # the same FE run
+    for k in range(2):
+        assert abs(f["tsph"]["bands"][k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.0
+        assert f["tsph"]["band_mean_ebar"][k] == pytest.approx(r["fe"]["band_mean_ebar"][k],
+                                                               rel=0.15)
+        assert abs(f["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.02
+    np.testing.assert_allclose(f["syy_tsph"], r["syy_fe"], rtol=0.03)
 
 
 def test_at_regular_corners_the_free_column_matches_fe():

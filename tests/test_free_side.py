@@ -75,12 +75,13 @@ def test_a_traction_free_linear_velocity_is_kept_on_every_side(hypothesis, rng):
 
 
 @pytest.mark.parametrize("cfl", [0.5, 0.9])
-@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+@pytest.mark.parametrize("bset", [b for b in BOUNDARY_SETS if b != "fixed"])  # none follow there
 @pytest.mark.parametrize("hypothesis", ["plane_stress", "plane_strain"])
 def test_spectral_radius_at_most_one(hypothesis, bset, cfl):
-    """Measured: round-off (|lambda| - 1 within 1e-14) for all four sets, both
-    hypotheses, cfl 0.1-0.9; the second-order one-sided form grew by 3.9e-5
-    a step (benchmarks/free_side_extrapolation.py)."""
+    """Measured: round-off (|lambda| - 1 within 1e-14) for the sets with a
+    free side (the free set has four free/free corners), both hypotheses,
+    cfl 0.1-0.9; the second-order one-sided form grew by 3.9e-5 a step
+    (benchmarks/free_side_extrapolation.py)."""
     sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl, force=True,
                                        hypothesis=hypothesis, free_side="follow"))
     assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10
