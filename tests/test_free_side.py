@@ -157,3 +157,16 @@ def test_follow_is_refused_for_a_bar_and_with_the_taylor_coupling():
             _validate(soil)
     soil["numerics"]["source_coupling"] = "split"
     assert _validate(soil).numerics.free_side == "follow"
+
+
+def test_follow_with_the_hourglass_control_is_refused_and_grows():
+    """Measured: with kappa = 1 and the followers, a 9 x 9 lattice with a
+    fixed base and top grows by 8.1e-4 a step at cfl 0.5."""
+    data = elastic_case(2, boundary_set("base_top", 2), n=9).model_dump(by_alias=True)
+    data["numerics"].update(free_side="follow", hourglass=1.0)
+    with pytest.raises(pydantic.ValidationError, match="hourglass control"):
+        _validate(data)
+    data["numerics"]["free_side"] = "momentum"
+    sim = tsph.Simulation(_validate(data))
+    sim.integrator._following = following(sim.scene, sim.boundary, sim.elastic)
+    assert spectral_radius(step_matrix(sim)) > 1 + 1e-4

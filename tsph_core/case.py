@@ -184,7 +184,9 @@ class Numerics(_Strict):
         "a free-side particle flows it leaves out the viscoplastic rate). On the elastic "
         "half sample against finite elements, follow takes 2.8 times off the u_x error and "
         "2 times off v_y, but the clamped/free corner's odd-even mode stays on the first "
-        "two rows (docs/numerics.md, \"A free side that follows the interior\"); 2D only",
+        "two rows (docs/numerics.md, \"A free side that follows the interior\"); 2D only, "
+        "not with the hourglass control, and for a model with a source with "
+        "source_coupling = \"split\" only",
     )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
@@ -327,6 +329,11 @@ class Case(_Strict):
         if bar and self.numerics.free_side == "follow":
             raise ValueError("numerics.free_side: 'follow' is for 2D lattices (a bar's free "
                              "end keeps its own momentum balance); use 'momentum'")
+        if self.numerics.free_side == "follow" and self.numerics.hourglass:
+            raise ValueError("numerics.free_side: 'follow' with the hourglass control "
+                             "(numerics.hourglass > 0) is unstable: on a 9 x 9 lattice with a "
+                             "fixed base and top the step grows by 8e-4 at cfl 0.5; use one "
+                             "of the two")
         if (self.numerics.free_side == "follow" and cls.has_source
                 and self.numerics.source_coupling != "split"):
             raise ValueError("numerics.free_side: 'follow' with a model that has a source "
