@@ -1,40 +1,56 @@
-"""A free side whose velocity follows the interior (issue 9, a direction
-measured and not kept; docs/numerics.md, "Boundary odd-even modes").
+"""A free side whose velocity follows the interior (issue 9;
+``[numerics] free_side = "follow"``, tsph_core.boundary.Following;
+docs/numerics.md, "A free side that follows the interior").
 
-The shipped scheme advances a free-side particle's velocity by its own
-momentum balance (step 2, with the boundary closure) and overwrites its
-traction components with zero.  The variant measured here replaces that
+The default (``free_side = "momentum"``) advances a free-side particle's
+velocity by its own momentum balance (step 2, with the boundary closure)
+and overwrites its traction components with zero.  ``follow`` replaces that
 velocity, after every step, by one that follows from the interior and the
-traction-free conditions in rate form on the side x = 0.5 (plane stress):
+traction-free conditions in rate form; on the side x = 0.5 (plane stress):
 
     dv_x/dx = -nu dv_y/dy,    dv_y/dx = -dv_x/dy,
 
 with the normal derivative taken one-sided from the next column in, b - 1:
 
-* ``first``:  v_b = v_{b-1} + d g,  the tangential derivatives of g by
-  central differences along column b - 1;
-* ``second``: v_b = (4 v_{b-1} - v_{b-2} + 2 d g) / 3, the tangential
+* ``first`` (the option): v_b = v_{b-1} + d g, the tangential derivatives
+  of g by central differences along column b - 1;
+* ``second`` (a subclass of the reference integrator here, not in
+  tsph_core): v_b = (4 v_{b-1} - v_{b-2} + 2 d g) / 3, the tangential
   derivatives extrapolated linearly from columns b - 1 and b - 2.
 
-The kinetic energy the overwrite changes is counted with the velocity
-constraints' work, as for a prescribed velocity.  It is a study on the
-reference backend, for the elastic half sample of benchmarks/fe_reference.py
-only (free side x = 0.5, both of its corner particles fully prescribed);
-nothing in tsph_core uses it.
+Part 1, the elastic half sample of benchmarks/fe_reference.py against FE
+40 x 80 Q9 elements (whose nodes include every particle of both lattices),
+reference backend: tsph / FE for u_x at the first five free-side particles
+above the fixed corner and at the five particles one column in; the
+relative RMS errors of u_x and v_y over all particles and farther than
+0.1 m from the two singular corners, and of sigma_yy farther than 0.05 m;
+the energy balance; with and without the filter and the hourglass control
+(kappa = 1, its kicks around the same step; the case file refuses follow
+with the control, which is unstable with a fixed base and top, so it is
+installed on the integrator by hand).  And the spectral radius of
+the one-step map of the 11 x 21 half sample at cfl 0.1, 0.5 and 0.9
+(tsph_core.stability).
 
-Reported: tsph / FE for u_x at the first five free-side particles above the
-fixed corner and at the five particles one column in; the relative RMS
-errors of u_x and v_y over all particles and farther than 0.1 m from the
-two singular corners, and of sigma_yy farther than 0.05 m; the energy
-balance; and the spectral radius of the one-step map of the 11 x 21 half
-sample at cfl 0.1, 0.5 and 0.9 (tsph_core.stability).
+Part 2, what the first-order row costs a wave: a 1D bar (E = rho = 1,
+L = 1) with the sin^4 velocity pulse of benchmarks/setups.py entering at
+the driven left end and reflecting off the free right end, where a
+subclass sets v_b = v_{b-1} (the traction-free rate condition in 1D,
+E dv/dx = 0; the option itself is for 2D).  At t = 1.4 L/c the reflected
+pulse lies in 0.6 L < x < 0.8 L; the L2 velocity error against
+d'Alembert's solution v = p(ct - x) + p(ct - 2L + x), with the observed
+rates, at 101 to 801 particles.
+
+Part 3, soil_half at gamma = 2 1/s (issue 9's acceptance 6), 21 x 41, to
+0.1 s, compiled backend, against FE 20 x 40 (benchmarks/fe_reference.py's
+viscoplastic comparison): split and taylor coupling, each with the default
+free side and with ``follow``.  The case file refuses ``follow`` with the
+taylor coupling; here it is installed on the integrator by hand, to
+measure why.
 
     python benchmarks/free_side_extrapolation.py
 
-Writes benchmarks/results/free_side_extrapolation.{json,txt}.  About 6
-minutes on this 2-core machine (FE 40 x 80 Q9 elements to 0.6 s, whose
-nodes include every particle of both lattices; tsph on the reference
-backend).
+Writes benchmarks/results/free_side_extrapolation.{json,txt}.  About 8
+minutes on this 2-core machine.
 """
 from __future__ import annotations
 
@@ -46,9 +62,11 @@ from pathlib import Path
 
 import numpy as np
 
+import fe_reference as fr
 import setups
 import tsph_core as tsph
 from fe_reference import column, fe_boundary, fo, rms, tsph_case
+from tsph_core.boundary import following
 from tsph_core.integrator import TaylorIntegrator
 from tsph_core.stability import spectral_radius, step_matrix
 
@@ -67,10 +85,9 @@ RUNS = [  # (variant, lattice nx, filter_strength (None: the default), hourglass
 ]
 
 
-class FollowingSide(TaylorIntegrator):
-    """The reference step, then the free side's velocity from the interior."""
-
-    variant = "first"
+class SecondOrderSide(TaylorIntegrator):
+    """The reference step, then the free side x = 0.5's velocity from the
+    two columns in, second order in x (the form that grows)."""
 
     def follow(self, nx, ny, spacing):
         self._rows = np.arange(nx * ny).reshape(ny, nx)  # x runs fastest
@@ -84,14 +101,9 @@ class FollowingSide(TaylorIntegrator):
         def d_dy(col, c):  # central d v_c / dy on column col, rows 1 .. ny - 2
             return (v[rows[2:, col], c] - v[rows[:-2, col], c]) / (2 * d)
 
-        new = np.empty((b.size, 2))
-        if self.variant == "first":
-            g = np.column_stack([-NU * d_dy(-2, 1), -d_dy(-2, 0)])
-            new[:] = v[b1] + d * g
-        else:
-            g = np.column_stack([-NU * (2 * d_dy(-2, 1) - d_dy(-3, 1)),
-                                 -(2 * d_dy(-2, 0) - d_dy(-3, 0))])
-            new[:] = (4 * v[b1] - v[b2] + 2 * d * g) / 3
+        g = np.column_stack([-NU * (2 * d_dy(-2, 1) - d_dy(-3, 1)),
+                             -(2 * d_dy(-2, 0) - d_dy(-3, 0))])
+        new = (4 * v[b1] - v[b2] + 2 * d * g) / 3
         vol = self.scene.real.volume[b]
         self.channels[1] += 0.5 * self.density * np.sum(vol[:, None] * (new ** 2 - v[b] ** 2))
         v[b] = new
@@ -137,16 +149,22 @@ def reflection(variant, n, cfl=0.5):
 def simulation(variant, nx, end, filter_strength=None, cfl=None, kappa=0.0):
     case = tsph_case("soil_elastic.toml", nx, end)
     data = case.model_dump(by_alias=True)
-    data["numerics"].update(backend="reference", hourglass=kappa)
+    # the case file refuses follow with the control (unstable with a fixed
+    # base and top, tests/test_free_side.py): installed by hand here
+    by_hand = variant == "first" and kappa > 0
+    data["numerics"].update(backend="reference", hourglass=kappa,
+                            free_side="follow" if variant == "first" and not by_hand
+                            else "momentum")
     if filter_strength is not None:
         data["numerics"]["filter_strength"] = filter_strength
     if cfl is not None:
         data["time"].update(dt=None, cfl=cfl)
     sim = tsph.Simulation(tsph.Case.model_validate(data))
-    if variant != "shipped":
+    if by_hand:
+        sim.integrator._following = following(sim.scene, sim.boundary, sim.elastic)
+    if variant == "second":
         assert type(sim.integrator) is TaylorIntegrator
-        sim.integrator.__class__ = FollowingSide
-        sim.integrator.variant = variant
+        sim.integrator.__class__ = SecondOrderSide
         sim.integrator.follow(nx, 2 * nx - 1, sim.scene.spacing)
     return sim
 
@@ -178,6 +196,31 @@ def compare(fe, times, variant, nx, strength, kappa):
                      "rms_vy_far": rms(v[:, 1], v_fe[:, 1], far),
                      "rms_syy_off": rms(s[:, 1], s_fe[:, 1], off),
                      "balance": sim.balance()})
+    return rows
+
+
+def gamma2():
+    """soil_half at gamma = 2 1/s against FE 20 x 40, both couplings, each
+    with and without followers (fe_reference runs the FE once)."""
+    rows, shipped_sim = [], tsph.Simulation
+    for coupling in ("split", "taylor"):
+        for free_side in ("momentum", "follow"):
+            by_hand = coupling == "taylor" and free_side == "follow"  # refused by the case file
+
+            def simulation(c):
+                sim = shipped_sim(c)
+                sim.integrator._following = following(sim.scene, sim.boundary, sim.elastic)
+                return sim
+
+            if by_hand:
+                tsph.Simulation = simulation
+            try:
+                r = fr.viscoplastic(2.0, 21, 20, numerics={
+                    "source_coupling": coupling,
+                    "free_side": "momentum" if by_hand else free_side})
+            finally:
+                tsph.Simulation = shipped_sim
+            rows.append({"coupling": coupling, "free_side": free_side, **fr.band_summary(r)})
     return rows
 
 
@@ -227,11 +270,18 @@ def main():
         say(f"{variant:>8} " + " ".join(
             f"{e[k]:>9.2e}" + (f" ({np.log2(e[k - 1] / e[k]):.2f})" if k else " " * 7)
             for k in range(len(ns))))
+    say()
+    say("soil_half, gamma = 2 1/s, 21 x 41, t = 0.1 s, against FE 20 x 40: inclination [deg], "
+        "axis crossing [m], band-mean ebar_vp (lower / upper band, FE in brackets), "
+        "sigma_yy error at the three probes [%]")
+    g2 = gamma2()
+    for r in g2:
+        say(f"{r['coupling']:>6} {r['free_side']:>8}: {fr.band_line(r)}")
     OUT.mkdir(exist_ok=True)
     (OUT / "free_side_extrapolation.json").write_text(json.dumps(
         {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
          "runs": results, "radius_minus_one": radii, "cfl": [0.1, 0.5, 0.9],
-         "bar_reflection": {"n": list(ns), "l2_velocity_error": bar}}, indent=1))
+         "bar_reflection": {"n": list(ns), "l2_velocity_error": bar}, "gamma2": g2}, indent=1))
     (OUT / "free_side_extrapolation.txt").write_text("\n".join(lines) + "\n")
 
 

@@ -16,7 +16,7 @@ measured and not kept (docs/numerics.md, "Why it is off by default").
     python benchmarks/hourglass_variants.py
 
 Writes benchmarks/results/hourglass_variants.{json,txt}.  About 8 minutes
-on this 2-core machine (each gamma = 2 case runs its own FE solution).
+on this 2-core machine (the gamma = 2 cases share one FE solution).
 The fit support is patched in ``tsph_core.hourglass`` for part 1 only.
 ``kappa = 2.5`` at cfl 0.5 is within the case file's stability limit
 (``sqrt(kappa LAMBDA_MAX) c dt / d <= 1.8``); every run here stays bounded.
@@ -65,26 +65,8 @@ def elastic(fe, kappa, support):
 
 
 def gamma2(kappa):
-    shipped = fr.tsph_case
-
-    def with_control(*args, **kwargs):
-        case = shipped(*args, **kwargs)
-        case.numerics.hourglass = kappa
-        return case
-
-    fr.tsph_case = with_control
-    try:
-        r = fr.viscoplastic(2.0, 21, 20)
-    finally:
-        fr.tsph_case = shipped
-    return {"kappa": kappa,
-            "inclination_deg": [b["inclination_deg"] for b in r["tsph"]["bands"]],
-            "fe_inclination_deg": [b["inclination_deg"] for b in r["fe"]["bands"]],
-            "axis_y": r["tsph"]["axis_y"], "fe_axis_y": r["fe"]["axis_y"],
-            "band_mean_ebar": r["tsph"]["band_mean_ebar"],
-            "fe_band_mean_ebar": r["fe"]["band_mean_ebar"],
-            "syy_rel_error": (np.array(r["syy_tsph"]) / np.array(r["syy_fe"]) - 1).tolist(),
-            "counted_balance": r["tsph"]["counted_balance"]}
+    r = fr.viscoplastic(2.0, 21, 20, numerics={"hourglass": kappa})
+    return {"kappa": kappa, **fr.band_summary(r)}
 
 
 def main():
@@ -116,16 +98,7 @@ def main():
     for kappa in GAMMA2_KAPPAS:
         r = gamma2(kappa)
         g2.append(r)
-
-        def pair(a, b, f):
-            return " / ".join(f"{f(p)} ({f(q)})" for p, q in zip(a, b))
-
-        say(f"kappa {kappa:g}: "
-            f"{pair(r['inclination_deg'], r['fe_inclination_deg'], lambda v: f'{v:.1f}')}; "
-            f"{pair(r['axis_y'], r['fe_axis_y'], lambda v: f'{v:.3f}')}; "
-            f"{pair(r['band_mean_ebar'], r['fe_band_mean_ebar'], lambda v: f'{v:.3f}')}; "
-            f"{' '.join(f'{100 * e:+.1f}' for e in r['syy_rel_error'])}; "
-            f"balance {r['counted_balance']:.4f}")
+        say(f"kappa {kappa:g}: {fr.band_line(r)}")
     OUT.mkdir(exist_ok=True)
     (OUT / "hourglass_variants.json").write_text(json.dumps(
         {"date": time.strftime("%Y-%m-%d"), "elastic": el, "gamma2": g2}, indent=1))
