@@ -59,6 +59,10 @@ def test_a_traction_free_linear_velocity_is_kept_on_every_side(hypothesis, rng):
         grad[axis, axis] = -r * grad[t, t]
         grad[axis, t] = rng.normal()
         grad[t, axis] = -grad[axis, t]
+        # the field is traction free on these sides: sigma_dot . n = 0 there
+        rate = [grad[0, 0], grad[1, 1], grad[0, 1] + grad[1, 0]] + [0.0] * (D.shape[0] - 3)
+        sigma_dot = D @ np.array(rate)
+        assert abs(sigma_dot[axis]) < 1e-12 * np.abs(sigma_dot).max() and abs(sigma_dot[2]) < 1e-12
         v = x @ grad.T + rng.normal(size=2)
         new = v.copy()
         f.apply(new, sim.real.volume, sim.density)
