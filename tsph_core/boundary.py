@@ -288,9 +288,8 @@ def following(scene: Scene, boundary: BoundaryConditions, elastic: np.ndarray) -
     for tc in boundary.traction:
         if is_free(tc):
             free[tc.side] = free.get(tc.side, 0) + 1
-    step = {"left": 1, "right": -1, "bottom": None, "top": None}
-    nx = scene.sides["bottom"].size
-    step["bottom"], step["top"] = nx, -nx
+    nx = scene.sides["bottom"].size  # particles are numbered x-fastest: i + nx j
+    step = {"left": 1, "right": -1, "bottom": nx, "top": -nx}  # to the particle one in
     parts = {k: [] for k in ("b", "i", "ahead", "behind", "axis", "sign", "ratio")}
     for side, idx in scene.sides.items():
         if free.get(side, 0) != 2:

@@ -340,7 +340,8 @@ class Case(_Strict):
                              "needs source_coupling = \"split\": its traction-free rate "
                              "conditions are elastic, exact for the split coupling's elastic "
                              "update but not where the taylor coupling's source acts inside "
-                             "the step (at gamma = 2 the bands turned by 3-4 degrees; "
+                             "the step (soil_half at gamma = 2: the lower band turned by 1.7 "
+                             "degrees and sigma_yy moved 4.6 % off finite elements; "
                              "docs/numerics.md)")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
