@@ -38,6 +38,7 @@ def test_every_example_passes_check(path, capsys):
      "predictor seed (auto), source coupling none (auto), filter 0.1, h_factor 1, hourglass 1"),
     ("bar_viscoplastic.toml", ['numerics.source_coupling="split"', 'numerics.backend="reference"'],
      "backend reference, predictor closed (auto), source coupling split, filter 0.1"),
+    ("soil_elastic.toml", ['numerics.free_side="follow"'], "h_factor 1, free side follow"),
 ])
 def test_check_prints_what_auto_resolves_to(example, sets, expected, capsys):
     overrides = [a for s in sets for a in ("--set", s)]
