@@ -42,8 +42,8 @@ def boundary_set(name: str, dim: int) -> list[dict]:
 
 def elastic_case(dim: int, boundary: list[dict], n: int = 13, n_bar: int = 21,
                  cfl: float = 0.5, end: float = 1.0, force: bool = False,
-                 hypothesis: str | None = None, **numerics) -> tsph.Case:
-    """Linear elastic, E = rho = 1, nu = 0.3, on a unit bar of ``n_bar``
+                 hypothesis: str | None = None, nu: float = 0.3, **numerics) -> tsph.Case:
+    """Linear elastic, E = rho = 1, nu = 0.3 (default), on a unit bar of ``n_bar``
     particles (dim 1) or a unit square of ``n x n`` (dim 2; ``hypothesis``
     plane stress, the default, or plane strain).  ``force`` accepts a cfl or
     h_factor outside the stability map's range."""
@@ -55,7 +55,7 @@ def elastic_case(dim: int, boundary: list[dict], n: int = 13, n_bar: int = 21,
     )
     data = dict(
         geometry=geometry,
-        material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
+        material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": nu},
         time={"end": end, "cfl": cfl},
         boundary=boundary,
         numerics=numerics,

@@ -250,8 +250,12 @@ class Following:
     order (the second-order one-sided form is unstable, measured in
     benchmarks/free_side_extrapolation.py).  All sides are updated from the
     velocities before the update.  For an elastic solid, or the elastic
-    update of the split coupling, these are the exact rate conditions; where
-    a free-side particle flows they leave out its viscoplastic rate."""
+    update of the split coupling, these are the exact rate conditions.  Where
+    the source acts inside the step (the taylor coupling), the conditions
+    are those of ``sigma_dot = D (eps_dot - eps_dot_vp)``, and the step's
+    viscoplastic strain rate at ``i`` (:meth:`plastic_rate`) adds
+    ``(D eps_dot_vp)_a / D_aa`` to ``g_a`` and ``(D eps_dot_vp)_s / D_ss`` to
+    ``g_t`` (``s`` the shear component)."""
 
     particles: np.ndarray  # b
     inner: np.ndarray  # i
@@ -261,11 +265,33 @@ class Following:
     sign: np.ndarray  # s of each b
     ratio: np.ndarray  # D_at / D_aa of each b
     spacing: float
+    normal_row: np.ndarray  # D[a, :] / D_aa of each b, (n_b, ns)
+    shear_row: np.ndarray  # D[s, :] / D_ss, (ns,)
+    copied: np.ndarray  # the stress components of each b its traction leaves free, (n_b, ns)
+    compliance: np.ndarray  # C = D^-1, for the strain energy the copy changes
 
-    def apply(self, velocity: np.ndarray, volume: np.ndarray, density: float) -> tuple[float, np.ndarray]:
-        """Overwrite the followers' velocity; returns the kinetic energy that
-        changed, ``1/2 rho sum V_b (|v_b'|^2 - |v_b|^2)`` (counted as the work of
-        the velocity constraints), and ``v_b' - v_b``."""
+    def plastic_rate(self, rate: np.ndarray, before: np.ndarray, after: np.ndarray,
+                     compliance: np.ndarray, dt: float) -> np.ndarray:
+        """The step's viscoplastic strain rate at the inner particles,
+        ``eps_dot_vp = eps_dot - C (sigma_after - sigma_before) / dt``, from the
+        real particles' step-2 strain rate and their stress before and after
+        the step's stress update (before the filter); (n_b, ns), zero to
+        round-off where a particle stayed elastic."""
+        i = self.inner
+        return rate[i] - (after[i] - before[i]) @ compliance.T / dt
+
+    def apply(self, velocity: np.ndarray, stress: np.ndarray, volume: np.ndarray,
+              density: float, plastic: np.ndarray | None = None,
+              state: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+        """Overwrite the followers' velocity and copy the inner particles' free
+        stress components (``copied``) and their ``state`` (the model's state
+        variables, if any: the material history that goes with the stress,
+        which a follower's own source would otherwise integrate from a stress
+        the copy resets every step); returns the energy that changed,
+        ``sum V_b [rho/2 (|v_b'|^2 - |v_b|^2) + 1/2 (s_b'.C s_b' - s_b.C s_b)]``
+        (counted as the work of the velocity constraints), and ``v_b' - v_b``.
+        ``plastic`` is the viscoplastic strain rate at the inner particles
+        (:meth:`plastic_rate`), or None for an elastic update."""
         b, rows, a = self.particles, np.arange(self.particles.size), self.axis
         t = 1 - a
         grad = (velocity[self.ahead] - velocity[self.behind]) / (2.0 * self.spacing)
@@ -273,9 +299,19 @@ class Following:
         step = self.sign * self.spacing
         new[rows, a] -= step * self.ratio * grad[rows, t]
         new[rows, t] -= step * grad[rows, a]
+        if plastic is not None:
+            new[rows, a] += step * np.einsum("ij,ij->i", self.normal_row, plastic)
+            new[rows, t] += step * (plastic @ self.shear_row)
         change = new - velocity[b]
         work = 0.5 * density * float(np.sum(volume[b][:, None] * (new ** 2 - velocity[b] ** 2)))
         velocity[b] = new
+        s_new = np.where(self.copied, stress[self.inner], stress[b])
+        C = self.compliance
+        work += 0.5 * float(np.sum(volume[b] * (np.einsum("ij,jk,ik->i", s_new, C, s_new)
+                                                - np.einsum("ij,jk,ik->i", stress[b], C, stress[b]))))
+        stress[b] = s_new
+        if state is not None:
+            state[b] = state[self.inner]
         return work, change
 
 
@@ -307,8 +343,16 @@ def following(scene: Scene, boundary: BoundaryConditions, elastic: np.ndarray) -
         parts["ratio"].append(np.full(k.size, elastic[a, 1 - a] / elastic[a, a]))
     cat = {key: (np.concatenate(v) if v else np.zeros(0)) for key, v in parts.items()}
     ints = {key: cat[key].astype(np.int64) for key in ("b", "i", "ahead", "behind", "axis")}
-    return Following(ints["b"], ints["i"], ints["ahead"], ints["behind"], ints["axis"],
-                     cat["sign"].astype(float), cat["ratio"].astype(float), scene.spacing)
+    axis = ints["axis"]
+    rows = elastic[axis] / elastic[axis, axis][:, None]
+    shear = stress_index(0, 1, 2)
+    copied = np.ones((axis.size, elastic.shape[0]), dtype=bool)
+    copied[np.arange(axis.size), axis] = False  # sigma_aa and sigma_at are held at zero
+    copied[:, shear] = False
+    return Following(ints["b"], ints["i"], ints["ahead"], ints["behind"], axis,
+                     cat["sign"].astype(float), cat["ratio"].astype(float), scene.spacing,
+                     rows, elastic[shear] / elastic[shear, shear], copied,
+                     np.linalg.inv(elastic))
 
 
 def predictor_cells(scene: Scene, boundary: BoundaryConditions) -> np.ndarray:

@@ -117,6 +117,15 @@ class Time(_Strict):
     )
 
 
+#: the largest D_xy / D_xx (nu in plane stress, nu / (1 - nu) in plane strain)
+#: for which ``free_side = "follow"`` was measured stable: the one-step map's
+#: spectral radius is 1 to round-off at ratio 0.30 and 0.35 on square lattices
+#: up to 31 x 31 (free and fixed-base sides, cfl 0.5) and on the 21 x 41 half
+#: sample; 0.40 grows by 5.7e-7 a step at 31 x 31, 0.43 by 5.8e-6 at 21 x 21
+#: (benchmarks/free_side_stability.py)
+FOLLOW_RATIO_MAX = 0.35
+
+
 class Numerics(_Strict):
     h_factor: Real = Field(
         default=1.0, ge=0.5, le=2.0,
@@ -180,13 +189,13 @@ class Numerics(_Strict):
         "component traction-free), its corner particles left out: 'momentum' (default), "
         "its own momentum balance in step 2 with the boundary closure; 'follow', after every "
         "step the velocity of the particle one spacing in plus the normal derivative that "
-        "the traction-free conditions give in rate form (exact for an elastic solid; where "
-        "a free-side particle flows it leaves out the viscoplastic rate). On the elastic "
-        "half sample against finite elements, follow takes 2.8 times off the u_x error and "
-        "2 times off v_y, but the clamped/free corner's odd-even mode stays on the first "
-        "two rows (docs/numerics.md, \"A free side that follows the interior\"); 2D only, "
-        "not with the hourglass control, and for a model with a source with "
-        "source_coupling = \"split\" only",
+        "the traction-free conditions give in rate form, sigma_dot = D (eps_dot - eps_dot_vp) "
+        "with the step's viscoplastic rate, and that particle's free stress components. On "
+        "the elastic half sample against finite elements, follow takes 2.5 times off the u_x "
+        "error and 2.7 times off v_y, but the clamped/free corner's odd-even mode stays on "
+        "the first two rows (docs/numerics.md, \"A free side that follows the interior\"); "
+        "2D only, not with the hourglass control, and for D_xy / D_xx <= 0.35 (nu <= 0.35 in "
+        "plane stress, nu <= 0.259 in plane strain), above which it grows",
     )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
@@ -329,20 +338,21 @@ class Case(_Strict):
         if bar and self.numerics.free_side == "follow":
             raise ValueError("numerics.free_side: 'follow' is for 2D lattices (a bar's free "
                              "end keeps its own momentum balance); use 'momentum'")
+        if self.numerics.free_side == "follow" and not bar:
+            nu = self._parameters.nu
+            ratio = nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
+            if ratio > FOLLOW_RATIO_MAX:
+                raise ValueError(
+                    f"numerics.free_side: 'follow' grows for D_xy / D_xx = {ratio:.3g} "
+                    f"(nu = {nu:g}, {self.hypothesis}); it is stable for at most "
+                    f"{FOLLOW_RATIO_MAX:g} (plane stress nu <= {FOLLOW_RATIO_MAX:g}, plane "
+                    f"strain nu <= {FOLLOW_RATIO_MAX / (1 + FOLLOW_RATIO_MAX):.3g}; "
+                    "measured, docs/numerics.md); use 'momentum'")
         if self.numerics.free_side == "follow" and self.numerics.hourglass:
             raise ValueError("numerics.free_side: 'follow' with the hourglass control "
                              "(numerics.hourglass > 0) is unstable: on a 9 x 9 lattice with a "
                              "fixed base and top the step grows by 8e-4 at cfl 0.5; use one "
                              "of the two")
-        if (self.numerics.free_side == "follow" and cls.has_source
-                and self.numerics.source_coupling != "split"):
-            raise ValueError("numerics.free_side: 'follow' with a model that has a source "
-                             "needs source_coupling = \"split\": its traction-free rate "
-                             "conditions are elastic, exact for the split coupling's elastic "
-                             "update but not where the taylor coupling's source acts inside "
-                             "the step (soil_half at gamma = 2: the lower band turned by 1.7 "
-                             "degrees and sigma_yy moved 4.6 % off finite elements; "
-                             "docs/numerics.md)")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
                              "(geometry.hypothesis = \"plane_strain\")")

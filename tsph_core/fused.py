@@ -1138,17 +1138,16 @@ class CompiledIntegrator:
             self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
-            self._follow(dt, velocity, displacement)
+            self._follow(dt, velocity, stress, displacement)
             self.dissipated = 0.0
-        elif self._taylor_coupling:
+        elif self._taylor_coupling:  # with the followers' update
             self._taylor(t, dt, velocity, stress, state, displacement, strain)
-            self._follow(dt, velocity, displacement)
         else:
             first = self._relax(t, stress, state, 0.5 * dt)
             self._elastic(t, dt, velocity, stress, displacement, strain)
-            self._follow(dt, velocity, displacement)
             second = self._relax(t + dt, stress, state, 0.5 * dt)
             impose(*self._impose, self._slots_end.values(t + dt), velocity, stress)
+            self._follow(dt, velocity, stress, displacement, state=state)  # relaxed, copied
             self.dissipated = first + second
         if self.control is not None:
             self._kick(self.control, self.boundary, t + dt, 0.5 * dt, velocity, stress,
@@ -1159,16 +1158,19 @@ class CompiledIntegrator:
     def power(self, velocity, stress) -> float:
         return boundary_power(*self._power, velocity, stress)
 
-    def _follow(self, dt, velocity, displacement):
+    def _follow(self, dt, velocity, stress, displacement, plastic=None, state=None):
         """The free sides' velocity from the interior (``free_side = "follow"``,
         :class:`tsph_core.boundary.Following`), after the step's phases: its
         kinetic energy change is constraint work, and the displacement the
         phases advanced with the old end velocity takes the trapezoidal
-        rule's share of the change."""
+        rule's share of the change.  ``plastic``: the step's viscoplastic
+        strain rate at the inner particles (the taylor coupling), or None;
+        ``state``: the model's state variables, copied with the stress."""
         f = self._following
         if f is None:
             return
-        work, change = f.apply(velocity, self.scene.real.volume, self.density)
+        work, change = f.apply(velocity, stress, self.scene.real.volume, self.density,
+                               plastic, state)
         self.channels[1] += work
         displacement[f.particles] += 0.5 * dt * change
 
@@ -1226,6 +1228,9 @@ class CompiledIntegrator:
                    self.scene.real.volume, stress, state, self.strain_rate, dt, pointwise.RTOL,
                    u, self.dim, self._work, self._status)
         self._raise_failed(self._status)
+        plastic = (None if self._following is None else  # for the rate conditions
+                   self._following.plastic_rate(self.strain_rate, stress, u[:, self.dim:],
+                                                self.compliance, dt))
         ph.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                   self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity,
                   stress, displacement, strain, self.strain_rate, u, a, b, d,
@@ -1233,6 +1238,7 @@ class CompiledIntegrator:
                   self._per)
         self.active_fraction = n / stress.shape[0]
         self.dissipated = float(self._work.sum())
+        self._follow(dt, velocity, stress, displacement, plastic, state)
 
     def _raise_failed(self, status, rows=None):
         """A :class:`~tsph_core.source.SourceIntegrationError` for the first

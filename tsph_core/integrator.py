@@ -163,6 +163,7 @@ class TaylorIntegrator:
         #: the free sides' particles that follow the interior, or None
         self._following = (following(scene, boundary, elastic)
                            if self.numerics.free_side == "follow" else None)
+        self._split = model is not None and self.numerics.source_coupling == "split"
 
     def spurious_energy(self, velocity, stress, displacement, strain) -> float:
         """The spurious-mode energy, :func:`tsph_core.energy.spurious`."""
@@ -228,6 +229,8 @@ class TaylorIntegrator:
         second = self._relax(t + dt, stress, state, 0.5 * dt)
         # a non-zero prescribed stress is not held by the relaxation: impose it again
         self.boundary.impose(t + dt, velocity, stress)
+        if self._following is not None:  # after the relaxation: its stress is copied
+            self._follow(velocity, stress, state=state)
         self.dissipated = first + second
 
     def _relax(self, t, stress, state, tau):
@@ -306,8 +309,15 @@ class TaylorIntegrator:
             self.channels[1] += 0.5 * rho * np.sum(V[vc.indices] * (value ** 2 - v ** 2))
             velocity[vc.indices, vc.component] = value
         self.boundary.impose(t + dt, velocity, stress)
-        if self._following is not None:  # its kinetic energy change: constraint work
-            self.channels[1] += self._following.apply(velocity, V, rho)[0]
+        if self._following is not None and not self._split:
+            plastic = self._plastic if model is not None else None
+            self._follow(velocity, stress, plastic, state if model is not None else None)
+
+    def _follow(self, velocity, stress, plastic=None, state=None):
+        """The free sides that follow the interior (:class:`Following`), after
+        the step; the energy the overwrite changes is constraint work."""
+        V, rho = self.scene.real.volume, self.density
+        self.channels[1] += self._following.apply(velocity, stress, V, rho, plastic, state)[0]
 
     def _step1_velocity(self, t, dt, u_v, g):
         """Step 1's velocity predictor ``v_half = N_rv v + dt/2 a`` from the
@@ -404,6 +414,8 @@ class TaylorIntegrator:
             except source.SourceIntegrationError as exc:
                 raise exc.remap(stiff) from exc.__cause__
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
+        if self._following is not None:  # its rate conditions take the step's eps_dot_vp
+            self._plastic = self._following.plastic_rate(rate, s_old, stress, self.compliance, dt)
 
 
 def held_stiffness(elastic: np.ndarray, held: np.ndarray) -> np.ndarray:
