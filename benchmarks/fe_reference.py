@@ -28,7 +28,7 @@ default; ``--lattices 21 41`` adds 41 x 81).
 
 Writes benchmarks/results/fe_reference.json (elastic) or
 fe_reference_gamma2.json (a list, one entry per lattice; with ``--follow``,
-the split coupling and ``free_side = "follow"``, fe_reference_gamma2_follow.json).  Times: FE 40 x 80
+``free_side = "follow"``, fe_reference_gamma2_follow.json).  Times: FE 40 x 80
 elements elastic about 15 s; tsph 41 x 81 to 0.2 s about 40 s; the gamma = 2
 FE run about 80 s at 20 x 40 elements and about 10 minutes at 40 x 80 (this
 2-core machine).
@@ -272,7 +272,7 @@ def main():
     ap.add_argument("--fe-elements", type=int, default=40)
     ap.add_argument("--gamma", type=float, default=None)
     ap.add_argument("--follow", action="store_true",
-                    help="viscoplastic: source_coupling = split and free_side = follow "
+                    help="viscoplastic: free_side = follow, the default (taylor) coupling "
                     "(docs/numerics.md, \"A free side that follows the interior\")")
     a = ap.parse_args()
     results = ROOT / "benchmarks" / "results"
@@ -282,7 +282,7 @@ def main():
         (results / "fe_reference.json").write_text(json.dumps({"elastic": res}, indent=1))
     else:
         res = []
-        numerics = {"source_coupling": "split", "free_side": "follow"} if a.follow else None
+        numerics = {"free_side": "follow"} if a.follow else None
         for nx in a.lattices or [21]:
             res.append(viscoplastic(a.gamma, nx, nx - 1, numerics))
             res[-1]["numerics"] = numerics or {}

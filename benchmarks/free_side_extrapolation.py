@@ -43,9 +43,8 @@ rates, at 101 to 801 particles.
 Part 3, soil_half at gamma = 2 1/s (issue 9's acceptance 6), 21 x 41, to
 0.1 s, compiled backend, against FE 20 x 40 (benchmarks/fe_reference.py's
 viscoplastic comparison): split and taylor coupling, each with the default
-free side and with ``follow``.  The case file refuses ``follow`` with the
-taylor coupling; here it is installed on the integrator by hand, to
-measure why.
+free side and with ``follow`` (with the taylor coupling its rate
+conditions take the step's viscoplastic strain rate).
 
     python benchmarks/free_side_extrapolation.py
 
@@ -202,24 +201,11 @@ def compare(fe, times, variant, nx, strength, kappa):
 def gamma2():
     """soil_half at gamma = 2 1/s against FE 20 x 40, both couplings, each
     with and without followers (fe_reference runs the FE once)."""
-    rows, shipped_sim = [], tsph.Simulation
+    rows = []
     for coupling in ("split", "taylor"):
         for free_side in ("momentum", "follow"):
-            by_hand = coupling == "taylor" and free_side == "follow"  # refused by the case file
-
-            def simulation(c):
-                sim = shipped_sim(c)
-                sim.integrator._following = following(sim.scene, sim.boundary, sim.elastic)
-                return sim
-
-            if by_hand:
-                tsph.Simulation = simulation
-            try:
-                r = fr.viscoplastic(2.0, 21, 20, numerics={
-                    "source_coupling": coupling,
-                    "free_side": "momentum" if by_hand else free_side})
-            finally:
-                tsph.Simulation = shipped_sim
+            r = fr.viscoplastic(2.0, 21, 20, numerics={"source_coupling": coupling,
+                                                       "free_side": free_side})
             rows.append({"coupling": coupling, "free_side": free_side, **fr.band_summary(r)})
     return rows
 

@@ -191,17 +191,16 @@ def test_gamma_2_bands_match_fe():
         assert abs(r["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.03
     # and the sample is loaded alike: sigma_yy at the probes within 5 %
     np.testing.assert_allclose(r["syy_tsph"], r["syy_fe"], rtol=0.05)
-    # with a free side that follows the interior (docs/numerics.md): the
-    # upper band misses the 2 deg and 0.02 m targets, as the default misses
-    # the axis.  Measured: 45.0 / 44.1 deg, 0.546 / 0.466 m, band means
-    # 0.225 / 0.243, sigma_yy -0.0, -2.0, -1.2 %
+    # with a free side that follows the interior (docs/numerics.md) every
+    # target holds at 21 x 41.  Measured: 47.0 / 46.3 deg, 0.567 / 0.445 m,
+    # band means 0.230 / 0.234 (3-4 % low), sigma_yy -0.3, -1.9, -1.3 %
     f = viscoplastic(2.0, 21, 20, numerics={"free_side": "follow"})
     assert f["fe"] == r["fe"]  # the same FE run
     for k in range(2):
-        assert abs(f["tsph"]["bands"][k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.5
+        assert abs(f["tsph"]["bands"][k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.0
         assert f["tsph"]["band_mean_ebar"][k] == pytest.approx(r["fe"]["band_mean_ebar"][k],
                                                                rel=0.15)
-        assert abs(f["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.03
+        assert abs(f["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.02
     np.testing.assert_allclose(f["syy_tsph"], r["syy_fe"], rtol=0.03)
 
 
