@@ -255,7 +255,16 @@ class Following:
     are those of ``sigma_dot = D (eps_dot - eps_dot_vp)``, and the step's
     viscoplastic strain rate at ``i`` (:meth:`plastic_rate`) adds
     ``(D eps_dot_vp)_a / D_aa`` to ``g_a`` and ``(D eps_dot_vp)_s / D_ss`` to
-    ``g_t`` (``s`` the shear component)."""
+    ``g_t`` (``s`` the shear component).
+
+    ``b`` also takes the stress components its traction leaves free
+    (``sigma_tt``, and ``sigma_zz`` in plane strain) and the state variables
+    of ``i``.  With the velocity alone the step grows (4.0e-5 a step on a
+    21 x 21 lattice with a fixed base and top, 4.9e-5 on the 21 x 41 half
+    sample: the followers' sigma_tt, fed by a slaved velocity, has no
+    momentum balance to return it); with the copy it is stable up to
+    ``D_at / D_aa = 0.35`` as measured (benchmarks/free_side_stability.py),
+    at the price of a first-order stress at the side."""
 
     particles: np.ndarray  # b
     inner: np.ndarray  # i

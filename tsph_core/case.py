@@ -119,9 +119,10 @@ class Time(_Strict):
 
 #: the largest D_xy / D_xx (nu in plane stress, nu / (1 - nu) in plane strain)
 #: for which ``free_side = "follow"`` was measured stable: the one-step map's
-#: spectral radius is 1 to round-off at ratio 0.30 and 0.35 on square lattices
-#: up to 31 x 31 (free and fixed-base sides, cfl 0.5) and on the 21 x 41 half
-#: sample; 0.40 grows by 5.7e-7 a step at 31 x 31, 0.43 by 5.8e-6 at 21 x 21
+#: spectral radius is 1 to round-off at ratio 0.30 on square lattices up to
+#: 31 x 31 (all sides free; fixed base and top; cfl 0.5) and on the 21 x 41
+#: half sample, and at 0.35 at 31 x 31 (free) and 21 x 21 (fixed base and
+#: top); 0.40 grows by 5.7e-7 a step at 31 x 31, 0.43 by 5.8e-6 at 21 x 21
 #: (benchmarks/free_side_stability.py)
 FOLLOW_RATIO_MAX = 0.35
 
