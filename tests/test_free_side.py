@@ -157,13 +157,13 @@ def test_the_plastic_rate_is_the_strain_rate_the_stress_update_left_out(rng):
     particles: an elastic update gives zero, and an update that leaves out
     D vp dt gives vp back."""
     sim = _square()
-    f, D, C = sim.integrator._following, sim.elastic, np.linalg.inv(sim.elastic)
+    f, D = sim.integrator._following, sim.elastic
     n, ns, dt = sim.real.n, D.shape[0], 1e-3
     rate, before = rng.normal(size=(n, ns)), rng.normal(size=(n, ns))
     vp = rng.normal(size=(n, ns))
-    assert np.abs(f.plastic_rate(rate, before, before + dt * rate @ D.T, C, dt)).max() < 1e-12
+    assert np.abs(f.plastic_rate(rate, before, before + dt * rate @ D.T, dt)).max() < 1e-12
     after = before + dt * (rate - vp) @ D.T
-    np.testing.assert_allclose(f.plastic_rate(rate, before, after, C, dt), vp[f.inner],
+    np.testing.assert_allclose(f.plastic_rate(rate, before, after, dt), vp[f.inner],
                                rtol=0, atol=1e-10)
 
 

@@ -272,22 +272,21 @@ class Following:
     behind: np.ndarray
     axis: np.ndarray  # a of each b
     sign: np.ndarray  # s of each b
-    ratio: np.ndarray  # D_at / D_aa of each b
     spacing: float
-    normal_row: np.ndarray  # D[a, :] / D_aa of each b, (n_b, ns)
+    normal_row: np.ndarray  # D[a, :] / D_aa of each b, (n_b, ns); D_at / D_aa at column t
     shear_row: np.ndarray  # D[s, :] / D_ss, (ns,)
     copied: np.ndarray  # the stress components of each b its traction leaves free, (n_b, ns)
     compliance: np.ndarray  # C = D^-1, for the strain energy the copy changes
 
     def plastic_rate(self, rate: np.ndarray, before: np.ndarray, after: np.ndarray,
-                     compliance: np.ndarray, dt: float) -> np.ndarray:
+                     dt: float) -> np.ndarray:
         """The step's viscoplastic strain rate at the inner particles,
         ``eps_dot_vp = eps_dot - C (sigma_after - sigma_before) / dt``, from the
         real particles' step-2 strain rate and their stress before and after
         the step's stress update (before the filter); (n_b, ns), zero to
         round-off where a particle stayed elastic."""
         i = self.inner
-        return rate[i] - (after[i] - before[i]) @ compliance.T / dt
+        return rate[i] - (after[i] - before[i]) @ self.compliance.T / dt
 
     def apply(self, velocity: np.ndarray, stress: np.ndarray, volume: np.ndarray,
               density: float, plastic: np.ndarray | None = None,
@@ -306,7 +305,7 @@ class Following:
         grad = (velocity[self.ahead] - velocity[self.behind]) / (2.0 * self.spacing)
         new = velocity[self.inner].copy()
         step = self.sign * self.spacing
-        new[rows, a] -= step * self.ratio * grad[rows, t]
+        new[rows, a] -= step * self.normal_row[rows, t] * grad[rows, t]
         new[rows, t] -= step * grad[rows, a]
         if plastic is not None:
             new[rows, a] += step * np.einsum("ij,ij->i", self.normal_row, plastic)
@@ -335,7 +334,7 @@ def following(scene: Scene, boundary: BoundaryConditions, elastic: np.ndarray) -
             free[tc.side] = free.get(tc.side, 0) + 1
     nx = scene.sides["bottom"].size  # particles are numbered x-fastest: i + nx j
     step = {"left": 1, "right": -1, "bottom": nx, "top": -nx}  # to the particle one in
-    parts = {k: [] for k in ("b", "i", "ahead", "behind", "axis", "sign", "ratio")}
+    parts = {k: [] for k in ("b", "i", "ahead", "behind", "axis", "sign")}
     for side, idx in scene.sides.items():
         if free.get(side, 0) != 2:
             continue
@@ -349,18 +348,17 @@ def following(scene: Scene, boundary: BoundaryConditions, elastic: np.ndarray) -
         parts["behind"].append(inner[k - 1])
         parts["axis"].append(np.full(k.size, a))
         parts["sign"].append(np.full(k.size, normal[a]))
-        parts["ratio"].append(np.full(k.size, elastic[a, 1 - a] / elastic[a, a]))
     cat = {key: (np.concatenate(v) if v else np.zeros(0)) for key, v in parts.items()}
     ints = {key: cat[key].astype(np.int64) for key in ("b", "i", "ahead", "behind", "axis")}
     axis = ints["axis"]
-    rows = elastic[axis] / elastic[axis, axis][:, None]
+    normal_row = elastic[axis] / elastic[axis, axis][:, None]
     shear = stress_index(0, 1, 2)
     copied = np.ones((axis.size, elastic.shape[0]), dtype=bool)
     copied[np.arange(axis.size), axis] = False  # sigma_aa and sigma_at are held at zero
     copied[:, shear] = False
     return Following(ints["b"], ints["i"], ints["ahead"], ints["behind"], axis,
-                     cat["sign"].astype(float), cat["ratio"].astype(float), scene.spacing,
-                     rows, elastic[shear] / elastic[shear, shear], copied,
+                     cat["sign"].astype(float), scene.spacing,
+                     normal_row, elastic[shear] / elastic[shear, shear], copied,
                      np.linalg.inv(elastic))
 
 

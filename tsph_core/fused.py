@@ -1160,8 +1160,8 @@ class CompiledIntegrator:
 
     def _follow(self, dt, velocity, stress, displacement, plastic=None, state=None):
         """The free sides' velocity from the interior (``free_side = "follow"``,
-        :class:`tsph_core.boundary.Following`), after the step's phases: its
-        kinetic energy change is constraint work, and the displacement the
+        :class:`tsph_core.boundary.Following`), after the step's phases: the
+        kinetic and strain energy it changes is constraint work, and the displacement the
         phases advanced with the old end velocity takes the trapezoidal
         rule's share of the change.  ``plastic``: the step's viscoplastic
         strain rate at the inner particles (the taylor coupling), or None;
@@ -1229,8 +1229,7 @@ class CompiledIntegrator:
                    u, self.dim, self._work, self._status)
         self._raise_failed(self._status)
         plastic = (None if self._following is None else  # for the rate conditions
-                   self._following.plastic_rate(self.strain_rate, stress, u[:, self.dim:],
-                                                self.compliance, dt))
+                   self._following.plastic_rate(self.strain_rate, stress, u[:, self.dim:], dt))
         ph.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                   self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity,
                   stress, displacement, strain, self.strain_rate, u, a, b, d,

@@ -415,7 +415,7 @@ class TaylorIntegrator:
                 raise exc.remap(stiff) from exc.__cause__
         self.dissipated = float(np.sum(sc.real.volume * source.source_work(D, s_old, stress, rate, dt)))
         if self._following is not None:  # its rate conditions take the step's eps_dot_vp
-            self._plastic = self._following.plastic_rate(rate, s_old, stress, self.compliance, dt)
+            self._plastic = self._following.plastic_rate(rate, s_old, stress, dt)
 
 
 def held_stiffness(elastic: np.ndarray, held: np.ndarray) -> np.ndarray:
