@@ -6,6 +6,7 @@ the test polls, and a child that fills one (64 KiB) blocks in its write and
 never reaches its next snapshot."""
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -43,6 +44,14 @@ def unreadable(path) -> str:
         return f"{path.name}: {type(exc).__name__}: {exc}"
 
 
+#: ``tsph run`` as ``python -m tsph_core.cli`` runs it, with every thread's
+#: Python stack written to stderr on SIGUSR1 (faulthandler), so that a run
+#: that stalls says where (a rare stall under a cold two-worker suite: the
+#: child alive, no second snapshot in 120 s, its partial file unreadable)
+CHILD = ("import faulthandler, signal, sys; faulthandler.register(signal.SIGUSR1, "
+         "all_threads=True); from tsph_core.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
 class Run:
     """``tsph run CASE -o OUT --quiet`` started in a child process."""
 
@@ -50,7 +59,7 @@ class Run:
         self.partial = tsph.partial_path(out)
         self.err_path = Path(folder) / f"{Path(out).stem}.stderr"
         self._err = open(self.err_path, "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tsph_core.cli", "run", str(case),
+        self.proc = subprocess.Popen([sys.executable, "-c", CHILD, "run", str(case),
                                       "-o", str(out), "--quiet"], stderr=self._err)
 
     @property
@@ -68,6 +77,8 @@ class Run:
                 pytest.fail(f"the run ended (status {self.proc.returncode}) before "
                             f"{count} snapshots: {self.stderr}")
             if time.monotonic() > deadline:
+                self.proc.send_signal(signal.SIGUSR1)  # its stacks, into its stderr
+                time.sleep(1.0)
                 self.proc.kill()
                 self.proc.wait()
                 pytest.fail(f"the run wrote fewer than {count} snapshots in {timeout:g} s "
