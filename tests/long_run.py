@@ -52,6 +52,18 @@ CHILD = ("import faulthandler, signal, sys; faulthandler.register(signal.SIGUSR1
          "all_threads=True); from tsph_core.cli import main; sys.exit(main(sys.argv[1:]))")
 
 
+def kernel_waits(pid) -> str:
+    """What each thread of process ``pid`` waits on in the kernel
+    (``/proc/PID/task/*/wchan``), for a failure message; "" off Linux."""
+    waits = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            waits.append((task / "wchan").read_text().strip() or "running")
+        except OSError:
+            pass
+    return ", ".join(waits)
+
+
 class Run:
     """``tsph run CASE -o OUT --quiet`` started in a child process."""
 
@@ -77,12 +89,14 @@ class Run:
                 pytest.fail(f"the run ended (status {self.proc.returncode}) before "
                             f"{count} snapshots: {self.stderr}")
             if time.monotonic() > deadline:
+                waits = kernel_waits(self.proc.pid)
                 self.proc.send_signal(signal.SIGUSR1)  # its stacks, into its stderr
                 time.sleep(1.0)
                 self.proc.kill()
                 self.proc.wait()
                 pytest.fail(f"the run wrote fewer than {count} snapshots in {timeout:g} s "
-                            f"({unreadable(self.partial)}); its stderr: {self.stderr}")
+                            f"({unreadable(self.partial)}); its threads wait in {waits}; "
+                            f"its stderr: {self.stderr}")
             time.sleep(0.05)
         return seen
 
