@@ -83,14 +83,7 @@ def _compile_here(case_file, *overrides):
     them, and the sweep's two worker processes load them instead of both
     compiling the same kernels at the same time on two cores (test time
     only: the sweep itself is what the tests check)."""
-    case = load_case(case_file)
-    for key, value in overrides:
-        obj = case
-        for part in key.split(".")[:-1]:
-            obj = getattr(obj, part)
-        setattr(obj, key.split(".")[-1], value)
-    sim = Simulation(case)
-    sim.step(2)
+    Simulation(load_case(case_file, overrides=overrides)).step(2)
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +223,7 @@ def test_an_existing_scheduler_and_two_workers(client, tmp_path):
 def test_the_example_sweep_runs_and_plots(client, tmp_path):
     """examples/sweep_fluidity.toml, on a coarser lattice and a shorter time
     (--set), and its band plot."""
-    _compile_here(ROOT / "examples" / "soil_half.toml", ("geometry.nx", 11), ("geometry.ny", 21))
+    _compile_here(ROOT / "examples" / "soil_half.toml", "geometry.nx=11", "geometry.ny=21")
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:
