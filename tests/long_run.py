@@ -6,6 +6,8 @@ the test polls, and a child that fills one (64 KiB) blocks in its write and
 never reaches its next snapshot."""
 from __future__ import annotations
 
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -64,6 +66,55 @@ def kernel_waits(pid) -> str:
     return ", ".join(waits)
 
 
+def file_state(path) -> str:
+    """The size of ``path`` and its first 16 bytes (HDF5's signature, then
+    the superblock's version), for a failure message."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+        return f"{Path(path).stat().st_size} bytes, starting {head.hex(' ')}"
+    except OSError as exc:
+        return f"{type(exc).__name__}: {exc}"
+
+
+def cpu_times(pid) -> str:
+    """User and system CPU seconds of process ``pid`` so far (/proc/PID/stat)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        tick = os.sysconf("SC_CLK_TCK")
+        return f"user {int(fields[11]) / tick:.1f} s, system {int(fields[12]) / tick:.1f} s"
+    except (OSError, IndexError, ValueError):
+        return "unknown"
+
+
+def native_stacks(pid) -> str:
+    """Each thread's C stack of process ``pid`` (gdb) and its system calls
+    over one second (strace), for a failure message; "" where neither tool
+    is installed or may attach.  The rare stall's Python stack ends inside
+    HDF5's open of the file, and the run then spent seconds of system time:
+    only the C stack says in which call."""
+    out = []
+    for tool in (["gdb", "-p", str(pid), "-batch", "-nx", "-ex", "thread apply all bt 25"],
+                 ["strace", "-f", "-c", "-p", str(pid)]):
+        if shutil.which(tool[0]) is None:
+            continue
+        try:
+            if tool[0] == "strace":  # counts until interrupted
+                proc = subprocess.Popen(tool, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True)
+                time.sleep(1.0)
+                proc.send_signal(signal.SIGINT)
+                text = proc.communicate(timeout=10)[0]
+            else:
+                text = subprocess.run(tool, capture_output=True, text=True, timeout=30).stdout
+        except (OSError, subprocess.SubprocessError) as exc:
+            text = f"{type(exc).__name__}: {exc}"
+        lines = [ln for ln in text.splitlines() if ln.startswith(("#", "Thread", "%", " ", "-"))
+                 or "total" in ln]
+        out.append(f"{tool[0]}:\n" + "\n".join(lines[:200]))
+    return "\n".join(out)
+
+
 class Run:
     """``tsph run CASE -o OUT --quiet`` started in a child process."""
 
@@ -90,13 +141,16 @@ class Run:
                             f"{count} snapshots: {self.stderr}")
             if time.monotonic() > deadline:
                 waits = kernel_waits(self.proc.pid)
+                cpu = cpu_times(self.proc.pid)
+                native = native_stacks(self.proc.pid)
                 self.proc.send_signal(signal.SIGUSR1)  # its stacks, into its stderr
                 time.sleep(1.0)
                 self.proc.kill()
                 self.proc.wait()
                 pytest.fail(f"the run wrote fewer than {count} snapshots in {timeout:g} s "
-                            f"({unreadable(self.partial)}); its threads wait in {waits}; "
-                            f"its stderr: {self.stderr}")
+                            f"({unreadable(self.partial)}; {file_state(self.partial)}); "
+                            f"its CPU time {cpu}; its threads wait in {waits}; "
+                            f"its stderr: {self.stderr}\n{native}")
             time.sleep(0.05)
         return seen
 
