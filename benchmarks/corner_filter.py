@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 import fe_reference as fr
+from setups import Report
 import tsph_core as tsph
 import tsph_core.integrator as integrator
 from fe_reference import column, fe_boundary, fo, rms, tsph_case
@@ -164,11 +165,7 @@ def base_row():
 
 
 def main():
-    lines = []
-
-    def say(line=""):
-        print(line, flush=True)
-        lines.append(line)
+    say = Report()
 
     say(f"# {datetime.now().isoformat(timespec='seconds')}, {platform.node()}")
     say("Part 1: FE Q9 / FE 80 x 160, u_x at y = 0.025 k, k = 1..5, on the free side x = 0.5")
@@ -205,7 +202,7 @@ def main():
     (OUT / "corner_filter.json").write_text(json.dumps(
         {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
          "fe_resolution": part1, "tsph": part2, "base_row": part3}, indent=1))
-    (OUT / "corner_filter.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "corner_filter.txt")
 
 
 if __name__ == "__main__":

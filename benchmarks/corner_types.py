@@ -34,6 +34,7 @@ import tsph_core as tsph
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fe_reference as fr  # noqa: E402
+from setups import Report  # noqa: E402
 
 fo = fr.fo
 OUT = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
@@ -69,11 +70,7 @@ def fe_solution(clamped, times, elements=40):
 
 
 def main():
-    rows, lines = [], []
-
-    def say(line):
-        print(line, flush=True)
-        lines.append(line)
+    rows, say = [], Report()
 
     say(f"{'corners':>8} {'t [ms]':>6} {'u_x ratio, bottom rows 1-5':>31} "
         f"{'top rows 1-5':>31} {'u_x all':>8} {'v_x side':>8} {'spur./U':>8}")
@@ -108,7 +105,7 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "corner_types.json").write_text(json.dumps(
         {"date": time.strftime("%Y-%m-%d %H:%M"), "rows": rows}, indent=1))
-    (OUT / "corner_types.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "corner_types.txt")
 
 
 if __name__ == "__main__":

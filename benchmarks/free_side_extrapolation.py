@@ -63,6 +63,7 @@ import numpy as np
 
 import fe_reference as fr
 import setups
+from setups import Report
 import tsph_core as tsph
 from fe_reference import column, fe_boundary, fo, rms, tsph_case
 from tsph_core.boundary import following
@@ -211,11 +212,7 @@ def gamma2():
 
 
 def main():
-    lines = []
-
-    def say(line=""):
-        print(line, flush=True)
-        lines.append(line)
+    say = Report()
 
     all_times = sorted({t for *_, ts in RUNS for t in ts})
     t0 = time.perf_counter()
@@ -268,7 +265,7 @@ def main():
         {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
          "runs": results, "radius_minus_one": radii, "cfl": [0.1, 0.5, 0.9],
          "bar_reflection": {"n": list(ns), "l2_velocity_error": bar}, "gamma2": g2}, indent=1))
-    (OUT / "free_side_extrapolation.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "free_side_extrapolation.txt")
 
 
 if __name__ == "__main__":

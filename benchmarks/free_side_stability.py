@@ -41,7 +41,7 @@ import numpy as np
 
 import fe_reference as fr
 import tsph_core as tsph
-from setups import boundary_set, elastic_case
+from setups import Report, boundary_set, elastic_case
 from tsph_core.boundary import Following
 from tsph_core.stability import spectral_radius, step_matrix
 
@@ -108,11 +108,7 @@ RUNS = [  # (variant, scene, set or lattice, n, hypothesis, nu)
 
 
 def main():
-    lines = []
-
-    def say(line=""):
-        print(line, flush=True)
-        lines.append(line)
+    say = Report()
 
     say(f"# {datetime.now().isoformat(timespec='seconds')}, {platform.node()}; "
         "spectral radius - 1 of the one-step map, cfl 0.5, default filter")
@@ -131,7 +127,7 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "free_side_stability.json").write_text(json.dumps(
         {"date": datetime.now().isoformat(timespec="seconds"), "rows": rows}, indent=1))
-    (OUT / "free_side_stability.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "free_side_stability.txt")
 
 
 if __name__ == "__main__":

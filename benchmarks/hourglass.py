@@ -34,6 +34,7 @@ from tsph_core.bands import bands_of_result
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fe_reference import TIMES, column, fe_boundary, fo, rms, tsph_case  # noqa: E402
+from setups import Report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
@@ -93,11 +94,7 @@ def main():
     fe = fo.run(0.5, 1.0, 40, 80, boundary=fe_boundary(), t_out=TIMES,
                 density=2000.0, E=8e7, nu=0.3)
     print(f"FE 40 x 80 Q9 elements: {time.perf_counter() - t0:.1f} s", flush=True)
-    lines = []
-
-    def say(line):
-        print(line, flush=True)
-        lines.append(line)
+    say = Report()
 
     say("elastic half sample against FE 40 x 80: tsph / FE for u_x at the first five "
         "free-side particles above the fixed corner; relative RMS errors")
@@ -130,7 +127,7 @@ def main():
     OUT.mkdir(exist_ok=True)
     (OUT / "hourglass.json").write_text(json.dumps(
         {"elastic": el, "soil": so, "step_s": {str(k): v for k, v in times.items()}}, indent=1))
-    (OUT / "hourglass.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "hourglass.txt")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ import tsph_core.hourglass as hg
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fe_reference as fr  # noqa: E402
+from setups import Report  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 ELASTIC = ((1.0, 4.0), (2.5, 4.0), (1.0, 3.0), (1.0, 2.5))   # (kappa, fit support)
@@ -70,11 +71,7 @@ def gamma2(kappa):
 
 
 def main():
-    lines = []
-
-    def say(line):
-        print(line, flush=True)
-        lines.append(line)
+    say = Report()
 
     t0 = time.perf_counter()
     fe = fr.fo.run(0.5, 1.0, 20, 40, boundary=fr.fe_boundary(), t_out=fr.TIMES,
@@ -102,7 +99,7 @@ def main():
     OUT.mkdir(exist_ok=True)
     (OUT / "hourglass_variants.json").write_text(json.dumps(
         {"date": time.strftime("%Y-%m-%d"), "elastic": el, "gamma2": g2}, indent=1))
-    (OUT / "hourglass_variants.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "hourglass_variants.txt")
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from tsph_core.bands import find_bands
 sys.path.insert(0, str(Path(__file__).parent))
 import setups  # noqa: E402
 from fe_reference import column, fe_boundary, fo, rms, tsph_case  # noqa: E402
+from setups import Report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
@@ -126,11 +127,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fe-elements", type=int, default=40)
     a = ap.parse_args()
-    lines = []
-
-    def say(text=""):
-        print(text, flush=True)
-        lines.append(text)
+    say = Report()
 
     fe = fo.run(0.5, 1.0, a.fe_elements, 2 * a.fe_elements, boundary=fe_boundary(),
                 t_out=TIMES, density=2000.0, E=8e7, nu=0.3)
@@ -179,7 +176,7 @@ def main() -> None:
               "fe_elements": a.fe_elements, "elastic": rows, "plane_wave": waves,
               "soil": soils, "loop_s": cost}
     (OUT / "predictor.json").write_text(json.dumps(result, indent=1))
-    (OUT / "predictor.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "predictor.txt")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ through a prescribed-velocity boundary, at t = 0.6 L/c (before any
 reflection).
 """
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -161,3 +162,18 @@ def velocity_step(n: int = 401, end: float = 0.5, cfl: float = 0.5) -> dict:
         "half_front": float((half - front) / d),
         "overshoot": float((v.max() - V0) / V0),
     }
+
+
+class Report:
+    """A benchmark's text result: ``say(line)`` prints each line at once (a
+    long run shows its progress) and keeps it; ``write(path)`` saves them."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def __call__(self, line: str = "") -> None:
+        print(line, flush=True)
+        self.lines.append(line)
+
+    def write(self, path) -> None:
+        Path(path).write_text("\n".join(self.lines) + "\n")

@@ -28,7 +28,7 @@ import tsph_core as tsph
 from tsph_core import fused
 
 sys.path.insert(0, str(Path(__file__).parent))
-from setups import boundary_set, elastic_case  # noqa: E402
+from setups import Report, boundary_set, elastic_case  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 SCENES = [(1, n) for n in (21, 101, 201, 401, 801, 1601)] + [(2, n) for n in (9, 13, 17, 21, 29)]
@@ -47,11 +47,7 @@ def per_step(dim, n, phases, steps):
 
 
 def main():
-    rows, lines = [], []
-
-    def say(line):
-        print(line, flush=True)
-        lines.append(line)
+    rows, say = [], Report()
 
     copies = {"serial": fused.serial_phases(), "threaded": fused.parallel_phases()}
     say(f"{'dim':>3} {'real':>6} {'entries':>7} {'threads':>7} {'threaded [us/step]':>19} "
@@ -76,7 +72,7 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "small_scenes.json").write_text(json.dumps(
         {"date": time.strftime("%Y-%m-%d %H:%M"), "rows": rows}, indent=1))
-    (OUT / "small_scenes.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "small_scenes.txt")
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from tsph_core import fused
 
 sys.path.insert(0, str(Path(__file__).parent))
 from kernels import per_call, scene  # noqa: E402
+from setups import Report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
@@ -162,11 +163,7 @@ def interpolate_stencil(ptr, idx, weights, is_t, first, toff, tw, f, out):
 
 
 def main():
-    rows, lines = [], []
-
-    def say(line):
-        print(line, flush=True)
-        lines.append(line)
+    rows, say = [], Report()
 
     say(f"{'real':>8} {'template rows rv / vr':>22} {'threads':>7} "
         f"{'step 1 CSR':>11} {'stencil':>8} {'ratio':>6} "
@@ -228,7 +225,7 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "stencil.json").write_text(json.dumps(
         {"date": time.strftime("%Y-%m-%d %H:%M"), "rows": rows}, indent=1))
-    (OUT / "stencil.txt").write_text("\n".join(lines) + "\n")
+    say.write(OUT / "stencil.txt")
 
 
 if __name__ == "__main__":
