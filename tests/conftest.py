@@ -12,6 +12,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # OpenBLAS's threads (numpy's eigenvalues of the stability tests) spin in the
 # same way; one per worker.  Read when numpy loads: before the import below.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# HDF5 reads its file-locking setting once, when the library loads, and the
+# tests' readers (tests/long_run.py) import netCDF4 before tsph_core, which
+# sets it: set here, the suite's processes lock no more than `tsph run` does.
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -6,6 +6,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -300,6 +301,52 @@ def test_a_second_run_on_a_locked_output_is_refused(good_result, tmp_path, capsy
     assert f"output {out}: another run (pid {os.getpid()}) is writing it" in err, err
     assert _digest(out) == digest
     assert main(["run", str(_bar_case(tmp_path)), "-o", str(out), "--quiet"]) == 0
+
+
+# -- HDF5's file locks -------------------------------------------------------------
+
+#: in a fresh process: import in the order given, then append to the file at
+#: argv[1], which the test holds a reader's lock on
+APPEND = """
+import sys, types
+{imports}
+from tsph_core import recorder
+recorder.APPEND_ATTEMPTS = 2
+try:
+    with recorder.Recorder._append(types.SimpleNamespace(path=sys.argv[1])):
+        print("appended")
+except tsph_core.OutputError as exc:
+    print(exc)
+"""
+
+
+@pytest.mark.parametrize("imports, says", [
+    ("import tsph_core\nimport netCDF4", "appended"),
+    ("import netCDF4\nimport tsph_core", "HDF5 was loaded (netCDF4, h5py or tables imported) "
+                                          "before tsph_core"),
+])
+def test_a_reader_s_lock_never_stops_a_run_that_imported_tsph_first(imports, says, tmp_path):
+    """HDF5 reads HDF5_USE_FILE_LOCKING once, when its library loads, so tsph
+    sets it at its first import.  A run that imported tsph first appends past
+    a reader's shared lock; one whose process loaded HDF5 before (netCDF4
+    imported first) locks its writes, and when a reader holds it off, its
+    error says why and what to do, instead of HDF5's bare "HDF error"."""
+    import fcntl
+
+    import netCDF4
+
+    path = tmp_path / "r.nc"
+    with netCDF4.Dataset(path, "w") as nc:
+        nc.createDimension("time", None)
+    env = {k: v for k, v in os.environ.items() if k != "HDF5_USE_FILE_LOCKING"}
+    with open(path, "rb") as reader:
+        fcntl.flock(reader.fileno(), fcntl.LOCK_SH)  # what a locking reader holds
+        done = subprocess.run([sys.executable, "-c", APPEND.format(imports=imports), str(path)],
+                              capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert says in done.stdout, done.stdout + done.stderr
+    if says != "appended":
+        assert f"cannot write {path}: another process holds it open" in done.stdout
 
 
 # -- signals and kills: a real process ------------------------------------------

@@ -7,8 +7,23 @@ matplotlib; submodules (``tsph_core.model``, ...) are reached the same way.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 
 __version__ = "0.1.0"
+
+# A reader (xarray, ncdump) that opens a result while a run appends to it
+# must not make the run fail, and HDF5's advisory file locks would: a
+# locking reader's shared lock refuses the writer's exclusive one.  HDF5
+# reads this setting once, when its library loads (with netCDF4 1.7.6 and
+# HDF5 2.2, setting it after ``import netCDF4`` leaves the locks on), so it
+# is set here, at tsph's first import.  Where netCDF4, h5py or tables was
+# imported first it comes too late, and the recorder says so if a reader
+# then holds it off (recorder.Recorder._append).
+#: HDF5 was loaded before tsph could switch its file locking off
+HDF5_LOADED_FIRST = ("HDF5_USE_FILE_LOCKING" not in os.environ
+                     and any(m in sys.modules for m in ("netCDF4", "h5py", "tables")))
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
 #: public name -> the module that defines it
 _EXPORTS = {

@@ -44,14 +44,13 @@ try:
 except ImportError:  # not POSIX: the lock falls back to an exclusive create
     fcntl = None
 
-# A reader (xarray, ncdump) opening the result while the run appends to it
-# must not make the writer fail: HDF5's advisory file locks would.  Must be
-# set before the HDF5 library is loaded.
-os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+import numpy as np
 
-import numpy as np  # noqa: E402
+from . import HDF5_LOADED_FIRST
+from .errors import OutputBusy, OutputError  # noqa: F401 (re-exported)
 
-from .errors import OutputBusy, OutputError  # noqa: E402, F401 (re-exported)
+#: how often an append is tried, 0.1 s apart, while a locking reader holds the file
+APPEND_ATTEMPTS = 50
 
 AXES = ("x", "y")
 #: the lattice index coordinates of the fields, along x and y
@@ -221,6 +220,42 @@ def _full(path) -> bool:
         return False
 
 
+def _locked_by_another(path) -> bool:
+    """Another process holds an advisory lock (``flock``, what HDF5's file
+    locking takes) on ``path``."""
+    if fcntl is None:
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def _held_off(path) -> str:
+    """Why an append to ``path`` that another process's lock refuses failed,
+    and what to do."""
+    setting = os.environ.get("HDF5_USE_FILE_LOCKING")
+    if HDF5_LOADED_FIRST:
+        why = ("HDF5 was loaded (netCDF4, h5py or tables imported) before tsph_core, "
+               "which switches HDF5's file locking off, so this process locks its "
+               "writes: import tsph_core first, or set HDF5_USE_FILE_LOCKING=FALSE "
+               "in the environment before Python starts")
+    else:
+        why = (f"this process's HDF5 file locking is on (HDF5_USE_FILE_LOCKING={setting}): "
+               "set it to FALSE before Python starts")
+    return (f"cannot write {path}: another process holds it open with HDF5 file locking "
+            f"(a reader such as xarray or ncdump), and {why}; or close that reader")
+
+
 def _writes(method):
     """Report a write that fails (a full disk, an I/O error, HDF5's errors) as
     an :class:`OutputError` naming the file."""
@@ -334,15 +369,18 @@ class Recorder:
     @contextmanager
     def _append(self):
         """The file opened for appending; retried for a few seconds if another
-        process holds it (a reader that does use HDF5 locking)."""
+        process holds it (a reader that does use HDF5 locking, where this
+        process's HDF5 locks too: tsph_core.HDF5_LOADED_FIRST)."""
         import netCDF4
 
-        for attempt in range(50):
+        for attempt in range(APPEND_ATTEMPTS):
             try:
                 nc = netCDF4.Dataset(self.path, "a")
                 break
             except OSError:
-                if attempt == 49:
+                if attempt == APPEND_ATTEMPTS - 1:
+                    if _locked_by_another(self.path):
+                        raise OutputError(_held_off(self.path)) from None
                     raise
                 _time.sleep(0.1)
         try:
