@@ -66,6 +66,20 @@ def kernel_waits(pid) -> str:
     return ", ".join(waits)
 
 
+def fresh_read(path) -> str:
+    """What a new process reads of ``path`` (:func:`unreadable`'s answer), for
+    a failure message: if it reads records where this process reads none, the
+    file is sound and this process's HDF5 state is what failed."""
+    code = ("import sys; sys.path.insert(0, sys.argv[2]); import long_run; "
+            "print(long_run.unreadable(sys.argv[1]))")
+    try:
+        done = subprocess.run([sys.executable, "-c", code, str(path), str(Path(__file__).parent)],
+                              capture_output=True, text=True, timeout=60)
+        return done.stdout.strip() or done.stderr.strip()[-300:]
+    except (OSError, subprocess.SubprocessError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+
+
 def file_state(path) -> str:
     """The size of ``path`` and its first 16 bytes (HDF5's signature, then
     the superblock's version), for a failure message."""
@@ -142,13 +156,15 @@ class Run:
             if time.monotonic() > deadline:
                 waits = kernel_waits(self.proc.pid)
                 cpu = cpu_times(self.proc.pid)
+                fresh = fresh_read(self.partial)
                 native = native_stacks(self.proc.pid)
                 self.proc.send_signal(signal.SIGUSR1)  # its stacks, into its stderr
                 time.sleep(1.0)
                 self.proc.kill()
                 self.proc.wait()
                 pytest.fail(f"the run wrote fewer than {count} snapshots in {timeout:g} s "
-                            f"({unreadable(self.partial)}; {file_state(self.partial)}); "
+                            f"({unreadable(self.partial)}; {file_state(self.partial)}; "
+                            f"a new process reads {fresh}); "
                             f"its CPU time {cpu}; its threads wait in {waits}; "
                             f"its stderr: {self.stderr}\n{native}")
             time.sleep(0.05)
