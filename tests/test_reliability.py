@@ -320,16 +320,20 @@ except tsph_core.OutputError as exc:
 """
 
 
-@pytest.mark.parametrize("imports, says", [
-    ("import tsph_core\nimport netCDF4", "appended"),
-    ("import netCDF4\nimport tsph_core", "HDF5 was loaded (netCDF4, h5py or tables imported) "
-                                          "before tsph_core"),
+@pytest.mark.parametrize("imports, locking, says", [
+    ("import tsph_core\nimport netCDF4", None, "appended"),
+    ("import netCDF4\nimport tsph_core", None, "HDF5 was loaded (netCDF4, h5py or tables "
+                                                "imported) before tsph_core"),
+    ("import tsph_core\nimport netCDF4", "TRUE", "this process's HDF5 file locking is on "
+                                                  "(HDF5_USE_FILE_LOCKING=TRUE)"),
 ])
-def test_a_reader_s_lock_never_stops_a_run_that_imported_tsph_first(imports, says, tmp_path):
+def test_a_reader_s_lock_never_stops_a_run_that_imported_tsph_first(imports, locking, says,
+                                                                     tmp_path):
     """HDF5 reads HDF5_USE_FILE_LOCKING once, when its library loads, so tsph
-    sets it at its first import.  A run that imported tsph first appends past
-    a reader's shared lock; one whose process loaded HDF5 before (netCDF4
-    imported first) locks its writes, and when a reader holds it off, its
+    sets it at its first import, unless the environment sets it.  A run that
+    imported tsph first appends past a reader's shared lock; one whose
+    process loaded HDF5 before (netCDF4 imported first), or whose environment
+    asks for locks, locks its writes, and when a reader holds it off, its
     error says why and what to do, instead of HDF5's bare "HDF error"."""
     import fcntl
 
@@ -339,6 +343,8 @@ def test_a_reader_s_lock_never_stops_a_run_that_imported_tsph_first(imports, say
     with netCDF4.Dataset(path, "w") as nc:
         nc.createDimension("time", None)
     env = {k: v for k, v in os.environ.items() if k != "HDF5_USE_FILE_LOCKING"}
+    if locking is not None:
+        env["HDF5_USE_FILE_LOCKING"] = locking
     with open(path, "rb") as reader:
         fcntl.flock(reader.fileno(), fcntl.LOCK_SH)  # what a locking reader holds
         done = subprocess.run([sys.executable, "-c", APPEND.format(imports=imports), str(path)],
