@@ -352,7 +352,7 @@ def test_a_reader_s_lock_never_stops_a_run_that_imported_tsph_first(imports, loc
     assert done.returncode == 0, done.stderr
     assert says in done.stdout, done.stdout + done.stderr
     if says != "appended":
-        assert f"cannot write {path}: another process holds it open" in done.stdout
+        assert f"cannot write {path}: a reader holds it open" in done.stdout
 
 
 # -- signals and kills: a real process ------------------------------------------

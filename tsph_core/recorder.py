@@ -221,8 +221,8 @@ def _full(path) -> bool:
 
 
 def _locked_by_another(path) -> bool:
-    """Another process holds an advisory lock (``flock``, what HDF5's file
-    locking takes) on ``path``."""
+    """Another open of ``path``, in another process or in this one, holds an
+    advisory lock on it (``flock``, what HDF5's file locking takes)."""
     if fcntl is None:
         return False
     try:
@@ -252,8 +252,9 @@ def _held_off(path) -> str:
     else:
         why = (f"this process's HDF5 file locking is on (HDF5_USE_FILE_LOCKING={setting}): "
                "set it to FALSE before Python starts")
-    return (f"cannot write {path}: another process holds it open with HDF5 file locking "
-            f"(a reader such as xarray or ncdump), and {why}; or close that reader")
+    return (f"cannot write {path}: a reader holds it open with HDF5 file locking "
+            f"(xarray, ncdump; in another process or in this one), and {why}; "
+            "or close that reader")
 
 
 def _writes(method):
@@ -368,9 +369,9 @@ class Recorder:
 
     @contextmanager
     def _append(self):
-        """The file opened for appending; retried for a few seconds if another
-        process holds it (a reader that does use HDF5 locking, where this
-        process's HDF5 locks too: tsph_core.HDF5_LOADED_FIRST)."""
+        """The file opened for appending; retried for a few seconds if a
+        reader holds it (one that uses HDF5 locking, where this process's
+        HDF5 locks too: tsph_core.HDF5_LOADED_FIRST)."""
         import netCDF4
 
         for attempt in range(APPEND_ATTEMPTS):
