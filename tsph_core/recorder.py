@@ -240,9 +240,16 @@ def _locked_by_another(path) -> bool:
         os.close(fd)
 
 
+def _locks() -> bool:
+    """This process's HDF5 takes file locks: it was loaded before tsph_core
+    switched them off, or the environment asks for them (HDF5 reads FALSE
+    or 0 as off)."""
+    return HDF5_LOADED_FIRST or os.environ.get("HDF5_USE_FILE_LOCKING") not in ("FALSE", "0")
+
+
 def _held_off(path) -> str:
-    """Why an append to ``path`` that another process's lock refuses failed,
-    and what to do."""
+    """Why an append to ``path`` that a reader's lock refuses failed, and
+    what to do."""
     setting = os.environ.get("HDF5_USE_FILE_LOCKING")
     if HDF5_LOADED_FIRST:
         why = ("HDF5 was loaded (netCDF4, h5py or tables imported) before tsph_core, "
@@ -380,7 +387,7 @@ class Recorder:
                 break
             except OSError:
                 if attempt == APPEND_ATTEMPTS - 1:
-                    if _locked_by_another(self.path):
+                    if _locks() and _locked_by_another(self.path):
                         raise OutputError(_held_off(self.path)) from None
                     raise
                 _time.sleep(0.1)
