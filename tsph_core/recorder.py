@@ -250,7 +250,7 @@ def _locks() -> bool:
 def _held_off(path) -> str:
     """Why an append to ``path`` that a reader's lock refuses failed, and
     what to do."""
-    setting = os.environ.get("HDF5_USE_FILE_LOCKING")
+    setting = os.environ.get("HDF5_USE_FILE_LOCKING", "unset")
     if HDF5_LOADED_FIRST:
         why = ("HDF5 was loaded (netCDF4, h5py or tables imported) before tsph_core, "
                "which switches HDF5's file locking off, so this process locks its "
