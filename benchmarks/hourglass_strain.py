@@ -1,0 +1,284 @@
+"""A stiffness on the hourglass strain at the virtual particles: a study
+for issue 9's corner zig-zag, measured and not built.
+
+The spurious-mode diagnostic (docs/numerics.md, "Spurious-mode energy")
+measures at each virtual particle the *hourglass strain*
+
+    e = sym(G_rv u) - N_rv eps,
+
+the compact gradient of the displacement minus the interpolated total
+strain that the real particles' stress was built from.  Both are the
+strain of the same motion, so ``e`` is O(d^2) for a smooth field, and of
+the full gradient for the odd-even line patterns that ``N_rv`` cannot see.
+The variant studied here gives ``e`` a stress: step 1's virtual stress
+becomes
+
+    s_half = N_rv s + dt/2 D r + kappa D e_half,
+    e_half = e^n + dt/2 (r - N_rv N_vr r),   r = sym(G_rv v^n),
+
+where ``r`` is step 1's strain rate at the virtual particles and the
+second term is its part that the real particles cannot carry (``e`` at
+t^n alone, without it, grew 0.6 % a step on the half sample).  Step 2's
+momentum balance then acts on it through ``G_vr``; the stored real stress
+is updated as before.  It needs only data at t^n, so a restart would
+need nothing new.  ``stress_filter=False`` applies the fourth-order
+filter to the velocity only: with the shipped filter the stress
+correction spreads the free side's imposed zero tractions into the
+singular corner (docs/numerics.md, "What the same nodes give in finite
+elements") and keeps the first rows 1.5-1.9 times FE.
+
+Three parts (reference backend; a subclass of the integrator, installed
+on a built Simulation: nothing in tsph_core changes):
+
+1. The elastic half sample under the C^2-smooth load of
+   benchmarks/fe_reference.py against FE 40 x 80 Q9 elements: tsph / FE
+   for u_x at the first five free-side particles above the fixed corner
+   (the loaded corner's five read the same to two digits), and the
+   relative RMS errors of u_x (all particles, and farther than 0.1 m from
+   the two singular corners) and of v_y, at 11 x 21, 21 x 41 and 41 x 81,
+   t = 0.1 and 0.2 s, and at 21 x 41 to 0.6 s.
+2. The one-step map over (velocity, stress, displacement, total strain)
+   on the 9 x 9 lattices of tests/test_stability.py, for the four boundary
+   sets, plane stress and plane strain, cfl 0.1-0.9: its spectral radius
+   minus 1.  With the displacement and strain in the map, rigid motions
+   and the strain integral give eigenvalues at 1 in Jordan blocks, which
+   the eigenvalue solver returns as 1 + 1e-8 or so: only larger values
+   are growth.
+3. ``examples/soil_half.toml`` (Perzyna Cam-Clay, gamma = 20 1/s, taylor
+   coupling) at 21 x 41 to 0.1 s: energy balance (the hourglass stress's
+   own energy not counted) and the bands of ``tsph bands``.
+
+    python benchmarks/hourglass_strain.py [--quick]
+
+Writes benchmarks/results/hourglass_strain.{json,txt}.  About 8 minutes
+on this 2-core machine (``--quick``: parts 1 and 2 only, without 41 x 81).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import platform
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+import tsph_core as tsph
+import tsph_core.integrator as integrator
+from tsph_core.bands import find_bands
+from tsph_core.integrator import strain_rate
+from tsph_core.stability import spectral_radius
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fe_reference import column, fe_boundary, fo, rms, tsph_case  # noqa: E402
+from setups import BOUNDARY_SETS, Report, boundary_set, elastic_case  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+MATERIAL = {"density": 2000.0, "E": 8e7, "nu": 0.3}
+SHIPPED_FILTER = integrator.fourth_order_filter
+
+#: (label, kappa, stress_filter)
+VARIANTS = [("shipped", 0.0, True), ("kappa 0.1, velocity filter", 0.1, False),
+            ("kappa 0.3, velocity filter", 0.3, False), ("kappa 0.3, shipped filter", 0.3, True),
+            ("kappa 1, filter off", 1.0, None)]
+
+
+def _velocity_filter(scene, u, strength, order=4):
+    """The shipped filter's correction on the velocity columns only."""
+    correction = SHIPPED_FILTER(scene, u, strength, order)
+    correction[:, scene.dim:] = 0.0
+    return correction
+
+
+@contextlib.contextmanager
+def stress_filter(on: bool):
+    """The shipped filter (``on``), or its velocity part only."""
+    integrator.fourth_order_filter = SHIPPED_FILTER if on else _velocity_filter
+    try:
+        yield
+    finally:
+        integrator.fourth_order_filter = SHIPPED_FILTER
+
+
+class HourglassStrainIntegrator(integrator.TaylorIntegrator):
+    """The reference integrator with ``kappa D e_half`` in step 1's virtual
+    stress (the module docstring's formula)."""
+
+    kappa = 0.0
+
+    @classmethod
+    def install(cls, sim, kappa):
+        """Replace ``sim``'s integrator by this one, with the same state."""
+        new = object.__new__(cls)
+        new.__dict__.update(sim.integrator.__dict__)
+        new.kappa = kappa
+        sim.integrator = new
+        return sim
+
+    def step(self, t, dt, velocity, stress, state, displacement=None, power_start=None,
+             strain=None):
+        self._u = np.zeros_like(velocity) if displacement is None else displacement
+        self._eps = np.zeros_like(stress) if strain is None else strain
+        super().step(t, dt, velocity, stress, state, displacement, power_start, strain)
+
+    def hourglass_stress(self, dt, rate):
+        """``kappa D e_half`` at the virtual particles, ``rate`` step 1's
+        strain rate there."""
+        sc, ns = self.scene, self.elastic.shape[0]
+        e = strain_rate(sc.rv.gradient(self._u), ns) - sc.rv.interpolate(self._eps)
+        e += 0.5 * dt * (rate - sc.rv.interpolate(sc.vr.interpolate(rate)))
+        return self.kappa * e @ self.elastic.T
+
+    def _predict_source(self, s_interp, q_interp, rate, s_half, tau):
+        s_half, q_half = super()._predict_source(s_interp, q_interp, rate, s_half, tau)
+        return s_half + self.hourglass_stress(2.0 * tau, rate), q_half
+
+    def _step1_velocity(self, t, dt, u_v, g):
+        """The parent's velocity predictor; then, for a model without a
+        source, the hourglass stress added to the interpolated stress
+        ``u_v``, from which the parent's step 1 builds ``s_half``."""
+        v_half = super()._step1_velocity(t, dt, u_v, g)
+        if self.model is None:
+            rate = strain_rate(g[:, :self.dim], self.elastic.shape[0])
+            u_v[:, self.dim:] += self.hourglass_stress(dt, rate)
+        return v_half
+
+
+def _simulation(case, kappa, filter_on):
+    data = case.model_dump(by_alias=True)
+    data["numerics"]["backend"] = "reference"
+    if filter_on is None:
+        data["numerics"]["filter_strength"] = 0.0
+    return HourglassStrainIntegrator.install(tsph.Simulation(tsph.Case.model_validate(data)), kappa)
+
+
+def against_fe(fe, nx, times, label, kappa, filter_on):
+    sim = _simulation(tsph_case("soil_elastic.toml", nx, max(times)), kappa, filter_on)
+    x, y = sim.real.x.T
+    low, high = column(x, y)
+    far = (np.hypot(x - 0.5, y) > 0.1) & (np.hypot(x - 0.5, y - 1.0) > 0.1)
+    every = np.ones_like(far)
+    rows = []
+    with stress_filter(filter_on is not False):
+        for t in times:
+            sim.step(int(round(t / sim.dt)) - sim.step_count)
+            k = int(np.argmin(np.abs(np.asarray(fe.times) - t)))
+            u_fe, v_fe = fe.displacement_at(sim.real.x, k), fe.velocity_at(sim.real.x, k)
+            u, v = sim.displacement, sim.real.velocity
+            rows.append({"variant": label, "lattice": f"{nx} x {2 * nx - 1}", "t": t,
+                         "ux_ratio_low": (u[low, 0] / u_fe[low, 0]).round(3).tolist(),
+                         "ux_ratio_high": (u[high, 0] / u_fe[high, 0]).round(3).tolist(),
+                         "rms_ux_all": rms(u[:, 0], u_fe[:, 0], every),
+                         "rms_ux_far": rms(u[:, 0], u_fe[:, 0], far),
+                         "rms_vy_all": rms(v[:, 1], v_fe[:, 1], every),
+                         "balance": sim.balance()})
+    return rows
+
+
+def step_map_radius(sim) -> float:
+    """Spectral radius of the one-step map over (v, s, u, eps), affine part
+    removed (as tsph_core.stability.step_matrix, with u and eps added)."""
+    r, it = sim.real, sim.integrator
+    n, dim = r.velocity.shape
+    ns = r.stress.shape[1]
+    nc = 2 * dim + 2 * ns
+
+    def apply(z):
+        z = z.reshape(n, nc)
+        v, s = z[:, :dim].copy(), z[:, dim:dim + ns].copy()
+        u, eps = z[:, dim + ns:2 * dim + ns].copy(), z[:, 2 * dim + ns:].copy()
+        it.step(0.0, sim.dt, v, s, r.state.copy(), u, None, eps)
+        return np.concatenate([v, s, u, eps], axis=1).ravel()
+
+    size = n * nc
+    base = apply(np.zeros(size))
+    a = np.empty((size, size))
+    for k in range(size):
+        e = np.zeros(size)
+        e[k] = 1.0
+        a[:, k] = apply(e) - base
+    return spectral_radius(a)
+
+
+def stability(kappa, filter_on, cfls=(0.1, 0.3, 0.5, 0.9)):
+    rows = []
+    for hypothesis in ("plane_stress", "plane_strain"):
+        for bset in BOUNDARY_SETS:
+            growth = []
+            with stress_filter(filter_on):
+                for cfl in cfls:
+                    case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl,
+                                        hypothesis=hypothesis)
+                    growth.append(step_map_radius(_simulation(case, kappa, filter_on)) - 1.0)
+            rows.append({"kappa": kappa, "stress_filter": filter_on, "hypothesis": hypothesis,
+                         "set": bset, "cfl": list(cfls), "radius_minus_1": growth})
+    return rows
+
+
+def viscoplastic(kappa):
+    case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
+    sim = _simulation(case, kappa, True)
+    t0 = time.perf_counter()
+    sim.advance()
+    x, y = sim.real.x.T
+    ebar = sim.real.state[:, [sv.name for sv in sim.model.state].index("ebar_vp")]
+    bands = find_bands(x, y, ebar)
+    return {"kappa": kappa, "balance": sim.balance(), "wall_s": time.perf_counter() - t0,
+            "bands": [{"inclination_deg": round(b.inclination_deg, 1),
+                       "axis_y_m": round(b.end_y, 3)} for b in bands]}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="parts 1 and 2 only, without 41 x 81")
+    args = ap.parse_args()
+    say = Report()
+    t0 = time.perf_counter()
+    fe = fo.run(0.5, 1.0, 40, 80, boundary=fe_boundary(), t_out=(0.1, 0.2, 0.4, 0.6), **MATERIAL)
+    say(f"# {datetime.now().isoformat(timespec='seconds')}, {platform.node()}; "
+        f"FE 40 x 80 Q9 in {time.perf_counter() - t0:.0f} s")
+    say("\nPart 1: tsph / FE for u_x at the five free-side particles above the fixed corner")
+    say(f"{'variant':30s} {'lattice':8s} {'t':>4s}  {'rows 1-5':27s} "
+        f"{'ux all':>7s} {'ux far':>7s} {'vy all':>7s} {'balance':>7s}")
+    fe_rows = []
+    lattices = [(11, (0.1, 0.2)), (21, (0.1, 0.2, 0.6))] + ([] if args.quick else [(41, (0.1, 0.2))])
+    for nx, times in lattices:
+        for label, kappa, filter_on in VARIANTS:
+            for r in against_fe(fe, nx, times, label, kappa, filter_on):
+                fe_rows.append(r)
+                say(f"{label:30s} {r['lattice']:8s} {r['t']:4.1f}  "
+                    f"{' '.join(f'{q:5.2f}' for q in r['ux_ratio_low']):27s} "
+                    f"{r['rms_ux_all']:7.4f} {r['rms_ux_far']:7.4f} {r['rms_vy_all']:7.4f} "
+                    f"{r['balance']:7.4f}")
+    say("\nPart 2: spectral radius - 1 of the map over (v, s, u, eps), 9 x 9, cfl 0.1 0.3 0.5 0.9"
+        "\n(about 1e-8 is the Jordan blocks of rigid motions and the strain integral)")
+    map_rows = []
+    for kappa, filter_on in ((0.0, True), (0.1, True), (0.3, True), (0.1, False), (0.3, False)):
+        for r in stability(kappa, filter_on):
+            map_rows.append(r)
+            say(f"kappa {kappa:3.1f} {'shipped filter ' if filter_on else 'velocity filter'} "
+                f"{r['hypothesis']:12s} {r['set']:9s} "
+                + " ".join(f"{g:+8.1e}" for g in r["radius_minus_1"]))
+    soil = []
+    if not args.quick:
+        say("\nPart 3: soil_half (Cam-Clay, gamma = 20 1/s) at 21 x 41 to 0.1 s, shipped filter")
+        for kappa in (0.0, 0.3):
+            r = viscoplastic(kappa)
+            soil.append(r)
+            say(f"kappa {kappa:3.1f}: balance {r['balance']:.4f}, bands "
+                + ", ".join(f"{b['inclination_deg']} deg meeting the axis at {b['axis_y_m']} m"
+                            for b in r["bands"]) + f" ({r['wall_s']:.0f} s)")
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "hourglass_strain.json").write_text(json.dumps(
+        {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
+                  "machine": platform.node(), "quick": args.quick},
+         "fe": fe_rows, "stability": map_rows, "viscoplastic": soil}, indent=1))
+    say.write(OUT / "hourglass_strain.txt")
+
+
+if __name__ == "__main__":
+    main()
