@@ -21,11 +21,13 @@ second term is its part that the real particles cannot carry (``e`` at
 t^n alone, without it, grew 0.6 % a step on the half sample).  Step 2's
 momentum balance then acts on it through ``G_vr``; the stored real stress
 is updated as before.  It needs only data at t^n, so a restart would
-need nothing new.  ``stress_filter=False`` applies the fourth-order
-filter to the velocity only: with the shipped filter the stress
+need nothing new.  The variants differ also in the
+fourth-order filter: shipped; on the velocity only; or without its
+stress correction within 1 or 2 spacings of the particles with a
+prescribed traction (``VARIANTS``).  With the shipped filter the stress
 correction spreads the free side's imposed zero tractions into the
 singular corner (docs/numerics.md, "What the same nodes give in finite
-elements") and keeps the first rows 1.5-1.9 times FE.
+elements") and keeps the first rows 1.5-2.6 times FE.
 
 Three parts (reference backend; a subclass of the integrator, installed
 on a built Simulation: nothing in tsph_core changes):
@@ -43,14 +45,16 @@ on a built Simulation: nothing in tsph_core changes):
    minus 1.  With the displacement and strain in the map, rigid motions
    and the strain integral give eigenvalues at 1 in Jordan blocks, which
    the eigenvalue solver returns as 1 + 1e-8 or so: only larger values
-   are growth.
+   are growth.  Then (2b) kinetic + strain energy after 20,000 steps
+   from a random start on the free 13 x 13 square, over its start value:
+   growth that the map's radius does not show.
 3. ``examples/soil_half.toml`` (Perzyna Cam-Clay, gamma = 20 1/s, taylor
    coupling) at 21 x 41 to 0.1 s: energy balance (the hourglass stress's
    own energy not counted) and the bands of ``tsph bands``.
 
     python benchmarks/hourglass_strain.py [--quick]
 
-Writes benchmarks/results/hourglass_strain.{json,txt}.  About 8 minutes
+Writes benchmarks/results/hourglass_strain.{json,txt}.  About 15 minutes
 on this 2-core machine (``--quick``: parts 1 and 2 only, without 41 x 81).
 """
 from __future__ import annotations
@@ -81,23 +85,46 @@ OUT = ROOT / "benchmarks" / "results"
 MATERIAL = {"density": 2000.0, "E": 8e7, "nu": 0.3}
 SHIPPED_FILTER = integrator.fourth_order_filter
 
-#: (label, kappa, stress_filter)
+#: (label, kappa, filter): the filter is True (shipped), False (on the
+#: velocity only), None (off), or a number R: no stress correction within R
+#: spacings of the particles with a prescribed traction component
 VARIANTS = [("shipped", 0.0, True), ("kappa 0.1, velocity filter", 0.1, False),
             ("kappa 0.3, velocity filter", 0.3, False), ("kappa 0.3, shipped filter", 0.3, True),
+            ("kappa 0.3, no stress filter < 1 d", 0.3, 1.0),
+            ("kappa 0.3, no stress filter < 2 d", 0.3, 2.0),
             ("kappa 1, filter off", 1.0, None)]
 
 
-def _velocity_filter(scene, u, strength, order=4):
-    """The shipped filter's correction on the velocity columns only."""
-    correction = SHIPPED_FILTER(scene, u, strength, order)
-    correction[:, scene.dim:] = 0.0
-    return correction
+def _near_tractions(sim, reach):
+    """Real particles within ``reach`` spacings of one with a prescribed
+    traction component (free sides, symmetry planes)."""
+    x = sim.real.x
+    held = np.unique(np.concatenate([tc.indices for tc in sim.boundary.traction]
+                                    or [np.zeros(0, dtype=int)]))
+    if not held.size:
+        return np.zeros(len(x), dtype=bool)
+    gap = np.min(np.linalg.norm(x[:, None, :] - x[None, held, :], axis=2), axis=1)
+    return gap < reach * sim.scene.spacing + 1e-12
 
 
 @contextlib.contextmanager
-def stress_filter(on: bool):
-    """The shipped filter (``on``), or its velocity part only."""
-    integrator.fourth_order_filter = SHIPPED_FILTER if on else _velocity_filter
+def stress_filter(mode, sim=None):
+    """The shipped filter (``mode`` True or None), its velocity part only
+    (False), or without its stress correction near the traction sides (a
+    number, the reach in spacings; needs ``sim``)."""
+    if mode is True or mode is None:
+        keep = None
+    elif mode is False:
+        keep = slice(None)
+    else:
+        keep = _near_tractions(sim, mode)
+
+    def partial(scene, u, strength, order=4):
+        correction = SHIPPED_FILTER(scene, u, strength, order)
+        correction[keep, scene.dim:] = 0.0
+        return correction
+
+    integrator.fourth_order_filter = SHIPPED_FILTER if keep is None else partial
     try:
         yield
     finally:
@@ -163,7 +190,7 @@ def against_fe(fe, nx, times, label, kappa, filter_on):
     far = (np.hypot(x - 0.5, y) > 0.1) & (np.hypot(x - 0.5, y - 1.0) > 0.1)
     every = np.ones_like(far)
     rows = []
-    with stress_filter(filter_on is not False):
+    with stress_filter(filter_on, sim):
         for t in times:
             sim.step(int(round(t / sim.dt)) - sim.step_count)
             k = int(np.argmin(np.abs(np.asarray(fe.times) - t)))
@@ -209,14 +236,44 @@ def stability(kappa, filter_on, cfls=(0.1, 0.3, 0.5, 0.9)):
     for hypothesis in ("plane_stress", "plane_strain"):
         for bset in BOUNDARY_SETS:
             growth = []
-            with stress_filter(filter_on):
-                for cfl in cfls:
-                    case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl,
-                                        hypothesis=hypothesis)
-                    growth.append(step_map_radius(_simulation(case, kappa, filter_on)) - 1.0)
+            for cfl in cfls:
+                case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl,
+                                    hypothesis=hypothesis)
+                sim = _simulation(case, kappa, filter_on)
+                with stress_filter(filter_on, sim):
+                    growth.append(step_map_radius(sim) - 1.0)
             rows.append({"kappa": kappa, "stress_filter": filter_on, "hypothesis": hypothesis,
                          "set": bset, "cfl": list(cfls), "radius_minus_1": growth})
     return rows
+
+
+def long_run(kappa, filter_on, n=13, steps=20000, cfls=(0.1, 0.5, 0.9)):
+    """Kinetic + strain energy after ``steps`` steps from a random start over
+    its start value (as tests/test_stability.py), on the free n x n square in
+    plane stress; None where the run stopped on a blow-up."""
+    rng = np.random.default_rng(1)
+    ratios = []
+    for cfl in cfls:
+        case = elastic_case(2, boundary_set("free", 2), n=n, cfl=cfl, end=1e4)
+        sim = _simulation(case, kappa, filter_on)
+        r = sim.real
+        r.velocity[:] = rng.normal(size=r.velocity.shape)
+        r.stress[:] = rng.normal(size=r.stress.shape)
+        sim.boundary.impose(0.0, r.velocity, r.stress)
+
+        def total():
+            e = sim.energy()
+            return e["kinetic"] + e["strain"]
+
+        e0 = total()
+        try:
+            with stress_filter(filter_on, sim):
+                sim.step(steps)
+            ratios.append(total() / e0)
+        except tsph.NumericalFailure:
+            ratios.append(None)
+    return {"kappa": kappa, "filter": filter_on, "n": n, "steps": steps, "cfl": list(cfls),
+            "energy_ratio": ratios}
 
 
 def viscoplastic(kappa):
@@ -232,6 +289,15 @@ def viscoplastic(kappa):
                        "axis_y_m": round(b.end_y, 3)} for b in bands]}
 
 
+def _filter_label(mode) -> str:
+    # by identity: 1.0 == True, so a dict lookup would name a reach of 1 "shipped"
+    for value, label in ((True, "shipped filter"), (False, "velocity filter"),
+                         (None, "filter off")):
+        if mode is value:
+            return label
+    return f"no stress filter < {mode:g} d"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="parts 1 and 2 only, without 41 x 81")
@@ -242,7 +308,7 @@ def main():
     say(f"# {datetime.now().isoformat(timespec='seconds')}, {platform.node()}; "
         f"FE 40 x 80 Q9 in {time.perf_counter() - t0:.0f} s")
     say("\nPart 1: tsph / FE for u_x at the five free-side particles above the fixed corner")
-    say(f"{'variant':30s} {'lattice':8s} {'t':>4s}  {'rows 1-5':27s} "
+    say(f"{'variant':33s} {'lattice':8s} {'t':>4s}  {'rows 1-5':27s} "
         f"{'ux all':>7s} {'ux far':>7s} {'vy all':>7s} {'balance':>7s}")
     fe_rows = []
     lattices = [(11, (0.1, 0.2)), (21, (0.1, 0.2, 0.6))] + ([] if args.quick else [(41, (0.1, 0.2))])
@@ -250,19 +316,29 @@ def main():
         for label, kappa, filter_on in VARIANTS:
             for r in against_fe(fe, nx, times, label, kappa, filter_on):
                 fe_rows.append(r)
-                say(f"{label:30s} {r['lattice']:8s} {r['t']:4.1f}  "
+                say(f"{label:33s} {r['lattice']:8s} {r['t']:4.1f}  "
                     f"{' '.join(f'{q:5.2f}' for q in r['ux_ratio_low']):27s} "
                     f"{r['rms_ux_all']:7.4f} {r['rms_ux_far']:7.4f} {r['rms_vy_all']:7.4f} "
                     f"{r['balance']:7.4f}")
     say("\nPart 2: spectral radius - 1 of the map over (v, s, u, eps), 9 x 9, cfl 0.1 0.3 0.5 0.9"
         "\n(about 1e-8 is the Jordan blocks of rigid motions and the strain integral)")
     map_rows = []
-    for kappa, filter_on in ((0.0, True), (0.1, True), (0.3, True), (0.1, False), (0.3, False)):
+    for kappa, filter_on in ((0.0, True), (0.1, True), (0.3, True), (0.1, False), (0.3, False),
+                             (0.3, 1.0)):
         for r in stability(kappa, filter_on):
             map_rows.append(r)
-            say(f"kappa {kappa:3.1f} {'shipped filter ' if filter_on else 'velocity filter'} "
+            say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} "
                 f"{r['hypothesis']:12s} {r['set']:9s} "
                 + " ".join(f"{g:+8.1e}" for g in r["radius_minus_1"]))
+    say("\nPart 2b: the free 13 x 13 square, plane stress, random start: kinetic + strain "
+        "energy\nafter 20,000 steps over its start, cfl 0.1 0.5 0.9")
+    runs = []
+    for kappa, filter_on in ((0.0, True), (0.0, False), (0.3, True), (0.3, False), (0.3, 1.0),
+                             (0.3, 2.0)):
+        r = long_run(kappa, filter_on)
+        runs.append(r)
+        say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} "
+            + " ".join("blew up" if q is None else f"{q:8.3g}" for q in r["energy_ratio"]))
     soil = []
     if not args.quick:
         say("\nPart 3: soil_half (Cam-Clay, gamma = 20 1/s) at 21 x 41 to 0.1 s, shipped filter")
@@ -276,7 +352,8 @@ def main():
     (OUT / "hourglass_strain.json").write_text(json.dumps(
         {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
                   "machine": platform.node(), "quick": args.quick},
-         "fe": fe_rows, "stability": map_rows, "viscoplastic": soil}, indent=1))
+         "fe": fe_rows, "stability": map_rows, "long_runs": runs, "viscoplastic": soil},
+        indent=1))
     say.write(OUT / "hourglass_strain.txt")
 
 
