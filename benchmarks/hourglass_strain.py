@@ -139,7 +139,12 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
 
     @classmethod
     def install(cls, sim, kappa):
-        """Replace ``sim``'s integrator by this one, with the same state."""
+        """Replace ``sim``'s integrator by this one, with the same state.  The
+        hourglass stress enters step 1 (``_step1_velocity`` without a source,
+        ``_predict_source`` with the taylor coupling); the split coupling
+        calls neither with its model, so it would silently add nothing."""
+        if getattr(sim.integrator, "_split", False):
+            raise ValueError("the hourglass-strain study needs source_coupling = 'taylor'")
         new = object.__new__(cls)
         new.__dict__.update(sim.integrator.__dict__)
         new.kappa = kappa
