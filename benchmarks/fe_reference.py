@@ -165,10 +165,12 @@ def print_elastic(res):
 _FE_RUNS: dict = {}
 
 
-def viscoplastic(gamma, nx, fe_elements, numerics=None):
+def viscoplastic(gamma, nx, fe_elements, numerics=None, simulation=None):
     """soil_half at ``gamma`` on an nx x (2 nx - 1) lattice against FE
     ``fe_elements`` x ``2 fe_elements`` Q9 elements, at t = 0.1 s;
-    ``numerics`` overrides the case's ``[numerics]`` keys."""
+    ``numerics`` overrides the case's ``[numerics]`` keys; ``simulation``
+    builds the run from the case (default :class:`tsph_core.Simulation`;
+    a study's variant of the integrator, benchmarks/hourglass_strain.py)."""
     from tsph_core.bands import find_bands
     from tsph_models.perzyna_cam_clay import PerzynaCamClay
 
@@ -176,7 +178,7 @@ def viscoplastic(gamma, nx, fe_elements, numerics=None):
     for key, value in (numerics or {}).items():
         setattr(case.numerics, key, value)
     t0 = time.perf_counter()
-    sim = tsph.Simulation(case)
+    sim = (simulation or tsph.Simulation)(case)
     sim.advance()
     wall = time.perf_counter() - t0
     names = [sv.name for sv in sim.model.state]
