@@ -29,6 +29,20 @@ correction spreads the free side's imposed zero tractions into the
 singular corner (docs/numerics.md, "What the same nodes give in finite
 elements") and keeps the first rows 1.5-2.6 times FE.
 
+A second family (2026-12-25) keeps the velocity filter and replaces the
+stress correction by a *cell filter* (:func:`cell_filter_operator`) that
+acts on the checkerboard alone and vanishes on every quadratic field,
+boundary rows included, and adds two terms to the hourglass stress:
+
+    e_half = e^n + (dt/2 + beta d/c) (r - N_rv N_vr r),
+    s_half += g_v kappa D e_half,   g_v = clip(1 - N_rv a, 0, 1),
+
+``beta d/c`` (c the P-wave speed, d the spacing) a viscosity on the
+unseen part of the strain rate, and ``g_v`` a gate that takes the
+stiffness away where the real particles yield (``a`` = 1 where the
+model's yield check holds at t^n), so that it does not resist the
+shear bands.
+
 Three parts (reference backend; a subclass of the integrator, installed
 on a built Simulation: nothing in tsph_core changes):
 
@@ -51,11 +65,16 @@ on a built Simulation: nothing in tsph_core changes):
 3. ``examples/soil_half.toml`` (Perzyna Cam-Clay, gamma = 20 1/s, taylor
    coupling) at 21 x 41 to 0.1 s: energy balance (the hourglass stress's
    own energy not counted) and the bands of ``tsph bands``.
+4. The same sample at gamma = 2 1/s against FE 20 x 40 Q9 elements with
+   the same model (benchmarks/fe_reference.py ``viscoplastic``): issue 9's
+   acceptance 6 measures.
 
-    python benchmarks/hourglass_strain.py [--quick]
+    python benchmarks/hourglass_strain.py [--quick] [--fine]
 
-Writes benchmarks/results/hourglass_strain.{json,txt}.  About 15 minutes
-on this 2-core machine (``--quick``: parts 1 and 2 only, without 41 x 81).
+Writes benchmarks/results/hourglass_strain.{json,txt}.  About 20 minutes
+on this 2-core machine (``--quick``: parts 1 and 2 only, without 41 x 81;
+``--fine`` adds 81 x 161 against FE 80 x 160 for two variants, about 12
+minutes more).
 """
 from __future__ import annotations
 
@@ -72,12 +91,14 @@ import numpy as np
 
 import tsph_core as tsph
 import tsph_core.integrator as integrator
+from tsph_core import source
 from tsph_core.bands import find_bands
 from tsph_core.integrator import strain_rate
 from tsph_core.stability import spectral_radius
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fe_reference import column, fe_boundary, fo, rms, tsph_case  # noqa: E402
+from fe_reference import band_line, band_summary, column, fe_boundary, fo, rms, tsph_case  # noqa: E402
+from fe_reference import viscoplastic as fe_viscoplastic  # noqa: E402
 from setups import BOUNDARY_SETS, Report, boundary_set, elastic_case  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,14 +106,23 @@ OUT = ROOT / "benchmarks" / "results"
 MATERIAL = {"density": 2000.0, "E": 8e7, "nu": 0.3}
 SHIPPED_FILTER = integrator.fourth_order_filter
 
-#: (label, kappa, filter): the filter is True (shipped), False (on the
-#: velocity only), None (off), or a number R: no stress correction within R
-#: spacings of the particles with a prescribed traction component
-VARIANTS = [("shipped", 0.0, True), ("kappa 0.1, velocity filter", 0.1, False),
-            ("kappa 0.3, velocity filter", 0.3, False), ("kappa 0.3, shipped filter", 0.3, True),
-            ("kappa 0.3, no stress filter < 1 d", 0.3, 1.0),
-            ("kappa 0.3, no stress filter < 2 d", 0.3, 2.0),
-            ("kappa 1, filter off", 1.0, None)]
+#: (label, kappa, filter, beta): the filter is True (shipped), False (on
+#: the velocity only), None (off), "cell" (the velocity filter and
+#: :func:`cell_filter_operator` on the stress), or a number R: no stress
+#: correction within R spacings of the particles with a prescribed
+#: traction component; beta the viscosity of the module docstring
+VARIANTS = [("shipped", 0.0, True, 0.0), ("kappa 0.1, velocity filter", 0.1, False, 0.0),
+            ("kappa 0.3, velocity filter", 0.3, False, 0.0),
+            ("kappa 0.3, shipped filter", 0.3, True, 0.0),
+            ("kappa 0.3, no stress filter < 1 d", 0.3, 1.0, 0.0),
+            ("kappa 0.3, no stress filter < 2 d", 0.3, 2.0, 0.0),
+            ("kappa 1, filter off", 1.0, None, 0.0),
+            ("kappa 0.1, cell filter", 0.1, "cell", 0.0),
+            ("kappa 0.3, cell filter", 0.3, "cell", 0.0),
+            ("kappa 0.3, cell filter, beta 2", 0.3, "cell", 2.0),
+            ("kappa 0.3, filter off, beta 2", 0.3, None, 2.0)]
+#: the variant the 2026-12-25 measurements single out (parts 3, 4 and --fine)
+CELL = ("kappa 0.3, cell filter, beta 2", 0.3, "cell", 2.0)
 
 
 def _near_tractions(sim, reach):
@@ -107,12 +137,67 @@ def _near_tractions(sim, reach):
     return gap < reach * sim.scene.spacing + 1e-12
 
 
+def cell_filter_operator(scene):
+    r"""The cell filter ``M`` (real -> real, CSR) of a 2D lattice whose
+    virtual particles are the cell centres: ``sigma -= eps M sigma``.
+
+    With ``s_ck = sign((x_k - x_c)(y_k - y_c)) = +-1`` at the four corners
+    k of cell c:
+
+        g_c = 1/4 sum_k s_ck f_k            (the cell's Q4 hourglass
+                                             coefficient, Flanagan &
+                                             Belytschko, IJNME 17, 1981)
+        h = [1/2 (I - A)]^2 g               (A: the mean over the cell's
+                                             edge neighbours, 2 to 4)
+        (M f)_r = 1/n_r sum_{c at r} s_cr h_c   (n_r: the cells at r)
+
+    ``g`` is zero for linear and for x^2, y^2 fields, and the bilinear
+    ``xy`` gives the same ``g`` in every cell, which ``I - A`` removes:
+    ``M`` vanishes on every quadratic field, at the boundary rows too,
+    where ``(I - P)^2`` of the shipped filter does not, and so it leaves the
+    free side's imposed tractions and the corner's smooth field alone.  The
+    checkerboard ``(-1)^(i+j)`` gives ``g_c = +-1`` alternating from cell
+    to cell, ``h = g``, and ``M f = f``: eigenvalue 1, so the filter damps
+    it by ``1 - eps`` a step, as the shipped filter does in the interior.
+    The free side's odd-even column is an eigen-direction of gain 0.41.
+    Measured on the 21 x 41 half sample, the spectrum is real, in [0, 1]."""
+    import scipy.sparse as sp
+
+    x, xv, d = scene.real.x, scene.virtual.x, scene.spacing
+    lo = x.min(axis=0)
+    at = {tuple(k): n for n, k in enumerate(np.rint((x - lo) / d).astype(int))}
+    cells = np.rint((xv - lo) / d - 0.5).astype(int)  # each cell's lower-left corner
+    rows, cols, vals = [], [], []
+    for c, (i, j) in enumerate(cells):
+        for (di, dj), sign in (((0, 0), 1), ((1, 0), -1), ((0, 1), -1), ((1, 1), 1)):
+            rows.append(c)
+            cols.append(at[i + di, j + dj])  # KeyError: not a lattice of cells
+            vals.append(0.25 * sign)
+    g = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(x)))
+    cell_at = {tuple(k): n for n, k in enumerate(cells)}
+    rows, cols, vals = [], [], []
+    for c, (i, j) in enumerate(cells):
+        near = [cell_at[q] for q in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1))
+                if q in cell_at]
+        rows += [c] * (len(near) + 1)
+        cols += [c] + near
+        vals += [0.5] + [-0.5 / len(near)] * len(near)
+    half = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(xv)))
+    per_real = np.asarray((g != 0).sum(axis=0)).ravel()
+    back = sp.diags(1.0 / per_real) @ (4.0 * g).T
+    return (back @ half @ half @ g).tocsr()
+
+
 @contextlib.contextmanager
 def stress_filter(mode, sim=None):
     """The shipped filter (``mode`` True or None), its velocity part only
-    (False), or without its stress correction near the traction sides (a
+    (False), the velocity part with the cell filter on the stress
+    ("cell"), or without its stress correction near the traction sides (a
     number, the reach in spacings; needs ``sim``)."""
-    if mode is True or mode is None:
+    cell = {}  # by scene: the operator is built on the filter's first call
+    if isinstance(mode, str):
+        keep = slice(None)
+    elif mode is True or mode is None:
         keep = None
     elif mode is False:
         keep = slice(None)
@@ -121,7 +206,12 @@ def stress_filter(mode, sim=None):
 
     def partial(scene, u, strength, order=4):
         correction = SHIPPED_FILTER(scene, u, strength, order)
-        correction[keep, scene.dim:] = 0.0
+        if isinstance(mode, str):
+            if id(scene) not in cell:
+                cell[id(scene)] = cell_filter_operator(scene)
+            correction[keep, scene.dim:] = strength * (cell[id(scene)] @ u[:, scene.dim:])
+        else:
+            correction[keep, scene.dim:] = 0.0
         return correction
 
     integrator.fourth_order_filter = SHIPPED_FILTER if keep is None else partial
@@ -136,9 +226,11 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
     stress (the module docstring's formula)."""
 
     kappa = 0.0
+    beta = 0.0  # the viscosity of the module docstring, in units of d/c
+    gate = False  # no stiffness where the real particles yield
 
     @classmethod
-    def install(cls, sim, kappa):
+    def install(cls, sim, kappa, beta=0.0, gate=False):
         """Replace ``sim``'s integrator by this one, with the same state.  The
         hourglass stress enters step 1 (``_step1_velocity`` without a source,
         ``_predict_source`` with the taylor coupling); the split coupling
@@ -147,7 +239,7 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
             raise ValueError("the hourglass-strain study needs source_coupling = 'taylor'")
         new = object.__new__(cls)
         new.__dict__.update(sim.integrator.__dict__)
-        new.kappa = kappa
+        new.kappa, new.beta, new.gate = kappa, beta, gate
         sim.integrator = new
         return sim
 
@@ -155,6 +247,8 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
              strain=None):
         self._u = np.zeros_like(velocity) if displacement is None else displacement
         self._eps = np.zeros_like(stress) if strain is None else strain
+        if self.gate and self.model is not None:  # the yield check at t^n
+            self._yielding = source.active(self.model, self.parameters, stress, state)
         super().step(t, dt, velocity, stress, state, displacement, power_start, strain)
 
     def hourglass_stress(self, dt, rate):
@@ -162,8 +256,13 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
         strain rate there."""
         sc, ns = self.scene, self.elastic.shape[0]
         e = strain_rate(sc.rv.gradient(self._u), ns) - sc.rv.interpolate(self._eps)
-        e += 0.5 * dt * (rate - sc.rv.interpolate(sc.vr.interpolate(rate)))
-        return self.kappa * e @ self.elastic.T
+        c = np.sqrt(self.elastic[0, 0] / self.density)  # the P-wave speed
+        e += (0.5 * dt + self.beta * sc.spacing / c) * (
+            rate - sc.rv.interpolate(sc.vr.interpolate(rate)))
+        out = self.kappa * e @ self.elastic.T
+        if self.gate and self.model is not None:
+            out *= np.clip(1.0 - sc.rv.interpolate(self._yielding[:, None].astype(float)), 0, 1)
+        return out
 
     def _predict_source(self, s_interp, q_interp, rate, s_half, tau):
         s_half, q_half = super()._predict_source(s_interp, q_interp, rate, s_half, tau)
@@ -180,16 +279,17 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
         return v_half
 
 
-def _simulation(case, kappa, filter_on):
+def _simulation(case, kappa, filter_on, beta=0.0, gate=False):
     data = case.model_dump(by_alias=True)
     data["numerics"]["backend"] = "reference"
     if filter_on is None:
         data["numerics"]["filter_strength"] = 0.0
-    return HourglassStrainIntegrator.install(tsph.Simulation(tsph.Case.model_validate(data)), kappa)
+    return HourglassStrainIntegrator.install(tsph.Simulation(tsph.Case.model_validate(data)),
+                                             kappa, beta, gate)
 
 
-def against_fe(fe, nx, times, label, kappa, filter_on):
-    sim = _simulation(tsph_case("soil_elastic.toml", nx, max(times)), kappa, filter_on)
+def against_fe(fe, nx, times, label, kappa, filter_on, beta=0.0):
+    sim = _simulation(tsph_case("soil_elastic.toml", nx, max(times)), kappa, filter_on, beta)
     x, y = sim.real.x.T
     low, high = column(x, y)
     far = (np.hypot(x - 0.5, y) > 0.1) & (np.hypot(x - 0.5, y - 1.0) > 0.1)
@@ -236,7 +336,7 @@ def step_map_radius(sim) -> float:
     return spectral_radius(a)
 
 
-def stability(kappa, filter_on, cfls=(0.1, 0.3, 0.5, 0.9)):
+def stability(kappa, filter_on, beta=0.0, cfls=(0.1, 0.3, 0.5, 0.9)):
     rows = []
     for hypothesis in ("plane_stress", "plane_strain"):
         for bset in BOUNDARY_SETS:
@@ -244,15 +344,16 @@ def stability(kappa, filter_on, cfls=(0.1, 0.3, 0.5, 0.9)):
             for cfl in cfls:
                 case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl,
                                     hypothesis=hypothesis)
-                sim = _simulation(case, kappa, filter_on)
+                sim = _simulation(case, kappa, filter_on, beta)
                 with stress_filter(filter_on, sim):
                     growth.append(step_map_radius(sim) - 1.0)
-            rows.append({"kappa": kappa, "stress_filter": filter_on, "hypothesis": hypothesis,
+            rows.append({"kappa": kappa, "stress_filter": filter_on, "beta": beta,
+                         "hypothesis": hypothesis,
                          "set": bset, "cfl": list(cfls), "radius_minus_1": growth})
     return rows
 
 
-def long_run(kappa, filter_on, n=13, steps=20000, cfls=(0.1, 0.5, 0.9)):
+def long_run(kappa, filter_on, beta=0.0, n=13, steps=20000, cfls=(0.1, 0.5, 0.9)):
     """Kinetic + strain energy after ``steps`` steps from a random start over
     its start value (as tests/test_stability.py), on the free n x n square in
     plane stress; None where the run stopped on a blow-up."""
@@ -260,7 +361,7 @@ def long_run(kappa, filter_on, n=13, steps=20000, cfls=(0.1, 0.5, 0.9)):
     ratios = []
     for cfl in cfls:
         case = elastic_case(2, boundary_set("free", 2), n=n, cfl=cfl, end=1e4)
-        sim = _simulation(case, kappa, filter_on)
+        sim = _simulation(case, kappa, filter_on, beta)
         r = sim.real
         r.velocity[:] = rng.normal(size=r.velocity.shape)
         r.stress[:] = rng.normal(size=r.stress.shape)
@@ -277,21 +378,36 @@ def long_run(kappa, filter_on, n=13, steps=20000, cfls=(0.1, 0.5, 0.9)):
             ratios.append(total() / e0)
         except tsph.NumericalFailure:
             ratios.append(None)
-    return {"kappa": kappa, "filter": filter_on, "n": n, "steps": steps, "cfl": list(cfls),
+    return {"kappa": kappa, "filter": filter_on, "beta": beta, "n": n, "steps": steps,
+            "cfl": list(cfls),
             "energy_ratio": ratios}
 
 
-def viscoplastic(kappa):
+def viscoplastic(kappa, filter_on=True, beta=0.0, gate=False):
     case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
-    sim = _simulation(case, kappa, True)
+    sim = _simulation(case, kappa, filter_on, beta, gate)
     t0 = time.perf_counter()
-    sim.advance()
+    with stress_filter(filter_on, sim):
+        sim.advance()
     x, y = sim.real.x.T
     ebar = sim.real.state[:, [sv.name for sv in sim.model.state].index("ebar_vp")]
     bands = find_bands(x, y, ebar)
-    return {"kappa": kappa, "balance": sim.balance(), "wall_s": time.perf_counter() - t0,
+    return {"kappa": kappa, "filter": filter_on, "beta": beta, "gate": gate,
+            "balance": sim.balance(), "wall_s": time.perf_counter() - t0,
             "bands": [{"inclination_deg": round(b.inclination_deg, 1),
                        "axis_y_m": round(b.end_y, 3)} for b in bands]}
+
+
+def against_fe_viscoplastic(kappa, filter_on, beta=0.0, gate=False, gamma=2.0, nx=21):
+    """Part 4: soil_half at ``gamma`` against FE (fe_reference.viscoplastic),
+    with this study's integrator."""
+    def make(case):
+        return _simulation(case, kappa, filter_on, beta, gate)
+
+    with stress_filter(filter_on):
+        r = fe_viscoplastic(gamma, nx, nx - 1, simulation=make)
+    return {"kappa": kappa, "filter": filter_on, "beta": beta, "gate": gate,
+            "gamma": gamma, "lattice": r["lattice"], **band_summary(r)}
 
 
 def _filter_label(mode) -> str:
@@ -300,12 +416,16 @@ def _filter_label(mode) -> str:
                          (None, "filter off")):
         if mode is value:
             return label
+    if isinstance(mode, str):
+        return "cell filter"
     return f"no stress filter < {mode:g} d"
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="parts 1 and 2 only, without 41 x 81")
+    ap.add_argument("--fine", action="store_true",
+                    help="also 81 x 161 against FE 80 x 160 (the shipped and the cell variant)")
     args = ap.parse_args()
     say = Report()
     t0 = time.perf_counter()
@@ -316,49 +436,71 @@ def main():
     say(f"{'variant':33s} {'lattice':8s} {'t':>4s}  {'rows 1-5':27s} "
         f"{'ux all':>7s} {'ux far':>7s} {'vy all':>7s} {'balance':>7s}")
     fe_rows = []
-    lattices = [(11, (0.1, 0.2)), (21, (0.1, 0.2, 0.6))] + ([] if args.quick else [(41, (0.1, 0.2))])
-    for nx, times in lattices:
-        for label, kappa, filter_on in VARIANTS:
-            for r in against_fe(fe, nx, times, label, kappa, filter_on):
+
+    def part1(fe, nx, times, variants):
+        for label, kappa, filter_on, beta in variants:
+            for r in against_fe(fe, nx, times, label, kappa, filter_on, beta):
                 fe_rows.append(r)
                 say(f"{label:33s} {r['lattice']:8s} {r['t']:4.1f}  "
                     f"{' '.join(f'{q:5.2f}' for q in r['ux_ratio_low']):27s} "
                     f"{r['rms_ux_all']:7.4f} {r['rms_ux_far']:7.4f} {r['rms_vy_all']:7.4f} "
                     f"{r['balance']:7.4f}")
+
+    lattices = [(11, (0.1, 0.2)), (21, (0.1, 0.2, 0.6))] + ([] if args.quick else [(41, (0.1, 0.2))])
+    for nx, times in lattices:
+        part1(fe, nx, times, VARIANTS)
+    if args.fine:
+        t0 = time.perf_counter()
+        fine = fo.run(0.5, 1.0, 80, 160, boundary=fe_boundary(), t_out=(0.1, 0.2), **MATERIAL)
+        say(f"(81 x 161 against FE 80 x 160 Q9, {time.perf_counter() - t0:.0f} s)")
+        part1(fine, 81, (0.1, 0.2), [VARIANTS[0], CELL])
     say("\nPart 2: spectral radius - 1 of the map over (v, s, u, eps), 9 x 9, cfl 0.1 0.3 0.5 0.9"
         "\n(about 1e-8 is the Jordan blocks of rigid motions and the strain integral)")
     map_rows = []
-    for kappa, filter_on in ((0.0, True), (0.1, True), (0.3, True), (0.1, False), (0.3, False),
-                             (0.3, 1.0)):
-        for r in stability(kappa, filter_on):
+    for kappa, filter_on, beta in ((0.0, True, 0.0), (0.1, True, 0.0), (0.3, True, 0.0),
+                                   (0.1, False, 0.0), (0.3, False, 0.0), (0.3, 1.0, 0.0),
+                                   (0.0, "cell", 0.0), (0.3, "cell", 0.0), (0.3, "cell", 2.0)):
+        for r in stability(kappa, filter_on, beta):
             map_rows.append(r)
-            say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} "
+            say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} beta {beta:g} "
                 f"{r['hypothesis']:12s} {r['set']:9s} "
                 + " ".join(f"{g:+8.1e}" for g in r["radius_minus_1"]))
     say("\nPart 2b: the free 13 x 13 square, plane stress, random start: kinetic + strain "
         "energy\nafter 20,000 steps over its start, cfl 0.1 0.5 0.9")
     runs = []
-    for kappa, filter_on in ((0.0, True), (0.0, False), (0.3, True), (0.3, False), (0.3, 1.0),
-                             (0.3, 2.0)):
-        r = long_run(kappa, filter_on)
+    for kappa, filter_on, beta in ((0.0, True, 0.0), (0.0, False, 0.0), (0.3, True, 0.0),
+                                   (0.3, False, 0.0), (0.3, 1.0, 0.0), (0.3, 2.0, 0.0),
+                                   (0.3, "cell", 0.0), (0.3, "cell", 2.0)):
+        r = long_run(kappa, filter_on, beta)
         runs.append(r)
-        say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} "
+        say(f"kappa {kappa:3.1f} {_filter_label(filter_on):22s} beta {beta:g} "
             + " ".join("blew up" if q is None else f"{q:8.3g}" for q in r["energy_ratio"]))
-    soil = []
+    soil, against = [], []
     if not args.quick:
-        say("\nPart 3: soil_half (Cam-Clay, gamma = 20 1/s) at 21 x 41 to 0.1 s, shipped filter")
-        for kappa in (0.0, 0.3):
-            r = viscoplastic(kappa)
+        say("\nPart 3: soil_half (Cam-Clay, gamma = 20 1/s) at 21 x 41 to 0.1 s")
+        for kappa, filter_on, beta, gate in ((0.0, True, 0.0, False), (0.3, True, 0.0, False),
+                                             (0.3, "cell", 2.0, False), (0.3, "cell", 2.0, True)):
+            r = viscoplastic(kappa, filter_on, beta, gate)
             soil.append(r)
-            say(f"kappa {kappa:3.1f}: balance {r['balance']:.4f}, bands "
+            say(f"kappa {kappa:3.1f} {_filter_label(filter_on):14s} beta {beta:g}"
+                f"{', gated' if gate else ''}: balance {r['balance']:.4f}, bands "
                 + ", ".join(f"{b['inclination_deg']} deg meeting the axis at {b['axis_y_m']} m"
                             for b in r["bands"]) + f" ({r['wall_s']:.0f} s)")
+        say("\nPart 4: soil_half at gamma = 2 1/s, 21 x 41, against FE 20 x 40 (issue 9, "
+            "acceptance 6):\ninclination [deg], axis crossing [m], band-mean ebar_vp (lower / "
+            "upper, FE in brackets),\nsigma_yy error at the three probes [%], balance")
+        for kappa, filter_on, beta, gate in ((0.0, True, 0.0, False), (0.3, "cell", 2.0, False),
+                                             (0.3, "cell", 2.0, True)):
+            r = against_fe_viscoplastic(kappa, filter_on, beta, gate)
+            against.append(r)
+            say(f"kappa {kappa:3.1f} {_filter_label(filter_on):14s} beta {beta:g}"
+                f"{', gated' if gate else ''}: {band_line(r)}")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "hourglass_strain.json").write_text(json.dumps(
         {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
-                  "machine": platform.node(), "quick": args.quick},
-         "fe": fe_rows, "stability": map_rows, "long_runs": runs, "viscoplastic": soil},
-        indent=1))
+                  "machine": platform.node(), "quick": args.quick, "fine": args.fine},
+         "fe": fe_rows, "stability": map_rows, "long_runs": runs, "viscoplastic": soil,
+         "against_fe_viscoplastic": against}, indent=1))
     say.write(OUT / "hourglass_strain.txt")
 
 
