@@ -43,7 +43,7 @@ stiffness away where the real particles yield (``a`` = 1 where the
 model's yield check holds at t^n), so that it does not resist the
 shear bands.
 
-Three parts (reference backend; a subclass of the integrator, installed
+Four parts (reference backend; a subclass of the integrator, installed
 on a built Simulation: nothing in tsph_core changes):
 
 1. The elastic half sample under the C^2-smooth load of
