@@ -122,7 +122,7 @@ VARIANTS = [("shipped", 0.0, True, 0.0), ("kappa 0.1, velocity filter", 0.1, Fal
             ("kappa 0.3, cell filter, beta 2", 0.3, "cell", 2.0),
             ("kappa 0.3, filter off, beta 2", 0.3, None, 2.0)]
 #: the variant the 2026-12-25 measurements single out (parts 3, 4 and --fine)
-CELL = ("kappa 0.3, cell filter, beta 2", 0.3, "cell", 2.0)
+CELL = next(v for v in VARIANTS if v[0] == "kappa 0.3, cell filter, beta 2")
 
 
 def _near_tractions(sim, reach):
@@ -159,7 +159,7 @@ def cell_filter_operator(scene):
     checkerboard ``(-1)^(i+j)`` gives ``g_c = +-1`` alternating from cell
     to cell, ``h = g``, and ``M f = f``: eigenvalue 1, so the filter damps
     it by ``1 - eps`` a step, as the shipped filter does in the interior.
-    The free side's odd-even column is an eigen-direction of gain 0.41.
+    The free side's odd-even column alone has ``f . M f / f . f = 0.35``.
     Measured on the 21 x 41 half sample, the spectrum is real, in [0, 1]."""
     import scipy.sparse as sp
 
@@ -479,7 +479,7 @@ def main():
     if not args.quick:
         say("\nPart 3: soil_half (Cam-Clay, gamma = 20 1/s) at 21 x 41 to 0.1 s")
         for kappa, filter_on, beta, gate in ((0.0, True, 0.0, False), (0.3, True, 0.0, False),
-                                             (0.3, "cell", 2.0, False), (0.3, "cell", 2.0, True)):
+                                             (*CELL[1:], False), (*CELL[1:], True)):
             r = viscoplastic(kappa, filter_on, beta, gate)
             soil.append(r)
             say(f"kappa {kappa:3.1f} {_filter_label(filter_on):14s} beta {beta:g}"
@@ -489,8 +489,8 @@ def main():
         say("\nPart 4: soil_half at gamma = 2 1/s, 21 x 41, against FE 20 x 40 (issue 9, "
             "acceptance 6):\ninclination [deg], axis crossing [m], band-mean ebar_vp (lower / "
             "upper, FE in brackets),\nsigma_yy error at the three probes [%], balance")
-        for kappa, filter_on, beta, gate in ((0.0, True, 0.0, False), (0.3, "cell", 2.0, False),
-                                             (0.3, "cell", 2.0, True)):
+        for kappa, filter_on, beta, gate in ((0.0, True, 0.0, False), (*CELL[1:], False),
+                                             (*CELL[1:], True)):
             r = against_fe_viscoplastic(kappa, filter_on, beta, gate)
             against.append(r)
             say(f"kappa {kappa:3.1f} {_filter_label(filter_on):14s} beta {beta:g}"
