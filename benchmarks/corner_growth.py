@@ -4,7 +4,8 @@ The elastic half sample of benchmarks/fe_reference.py (the top loaded
 C^2-smoothly to 1 m/s by 0.05 s, then held at that speed), 21 x 41, to
 0.6 s, against the FE oracle (tests/fe_oracle.py, 40 x 80 Q9 elements, whose
 nodes include every particle).  For the default filter and the filter off,
-and for the closed step-1 predictor (the default) and the seed's: u_x at
+for the closed step-1 predictor (the default) and the seed's, and for the
+hourglass-strain control (``[numerics] hourglass_strain = 0.3``): u_x at
 the first particle above the fixed corner, (0.5, h), tsph / FE, at
 t = 0.1 ... 0.6 s; the largest |tsph / FE - 1| over the first five
 free-side particles above the fixed corner and below the loaded one; and
@@ -31,7 +32,30 @@ from fe_reference import column, fe_boundary, fo, tsph_case
 
 ROOT = Path(__file__).parents[1]
 TIMES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
-VARIANTS = [("closed", 0.1), ("closed", 0.0), ("seed", 0.1), ("seed", 0.0)]
+#: (predictor, filter_strength, hourglass_strain)
+VARIANTS = [("closed", 0.1, 0.0), ("closed", 0.0, 0.0), ("seed", 0.1, 0.0), ("seed", 0.0, 0.0),
+            ("closed", 0.1, 0.3), ("closed", 0.0, 0.3)]
+
+
+def track(sim, fe, times) -> list[dict]:
+    """Step ``sim`` (the elastic half sample) to each of ``times``, where
+    ``fe`` has its output k, and measure the free column against it."""
+    x, y = sim.real.x.T
+    low, high = column(x, y)
+    five = np.concatenate([low, high])
+    rows = []
+    for k, t in enumerate(times):
+        sim.step(int(round(t / sim.dt)) - sim.step_count)
+        u_fe = fe.displacement_at(sim.real.x, k)[:, 0]
+        u = sim.displacement[:, 0]
+        rows.append({"t": t, "ux_h_tsph_mm": 1e3 * float(u[low[0]]),
+                     "ux_h_fe_mm": 1e3 * float(u_fe[low[0]]),
+                     "ratio_h": float(u[low[0]] / u_fe[low[0]]),
+                     "ratio_1_minus_h": float(u[high[0]] / u_fe[high[0]]),
+                     "worst_of_ten": float(np.abs(u[five] / u_fe[five] - 1).max()),
+                     "spurious_to_strain": sim.spurious_energy() / sim.strain_energy(),
+                     "balance": sim.balance()})
+    return rows
 
 
 def run(nx: int, fe_elements: int) -> dict:
@@ -41,26 +65,14 @@ def run(nx: int, fe_elements: int) -> dict:
     out = {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
            "lattice": f"{nx} x {2 * nx - 1}", "fe_elements": fe_elements,
            "fe_wall_s": time.perf_counter() - t0, "times": list(TIMES), "runs": []}
-    for predictor, strength in VARIANTS:
+    for predictor, strength, kappa in VARIANTS:
         case = tsph_case("soil_elastic.toml", nx, max(TIMES))
         case.numerics.predictor = predictor
         case.numerics.filter_strength = strength
-        sim = tsph.Simulation(case)
-        x, y = sim.real.x.T
-        low, high = column(x, y)
-        rows = []
-        for k, t in enumerate(TIMES):
-            sim.step(int(round(t / sim.dt)) - sim.step_count)
-            u_fe = fe.displacement_at(sim.real.x, k)[:, 0]
-            u = sim.displacement[:, 0]
-            five = np.concatenate([low, high])
-            rows.append({"t": t, "ux_h_tsph_mm": 1e3 * float(u[low[0]]),
-                         "ux_h_fe_mm": 1e3 * float(u_fe[low[0]]),
-                         "ratio_h": float(u[low[0]] / u_fe[low[0]]),
-                         "worst_of_ten": float(np.abs(u[five] / u_fe[five] - 1).max()),
-                         "spurious_to_strain": sim.spurious_energy() / sim.strain_energy(),
-                         "balance": sim.balance()})
-        out["runs"].append({"predictor": predictor, "filter_strength": strength, "rows": rows})
+        case.numerics.hourglass_strain = kappa
+        rows = track(tsph.Simulation(case), fe, TIMES)
+        out["runs"].append({"predictor": predictor, "filter_strength": strength,
+                            "hourglass_strain": kappa, "rows": rows})
     return out
 
 
@@ -70,12 +82,14 @@ def table(res: dict) -> str:
              "u_x at (0.5, h), tsph / FE; in brackets the largest |tsph / FE - 1| over the ten "
              "free-side particles next to the two corners; then the spurious-mode energy / "
              "strain energy at 0.6 s",
-             f"{'predictor':>9} {'filter':>6} " + " ".join(f"{t:>13g}" for t in res["times"])
+             f"{'predictor':>9} {'filter':>6} {'hg_strain':>9} "
+             + " ".join(f"{t:>13g}" for t in res["times"])
              + f" {'spurious':>9}"]
     for r in res["runs"]:
         cells = " ".join(f"{row['ratio_h']:>6.2f} ({row['worst_of_ten']:>4.2f})"
                          for row in r["rows"])
-        lines.append(f"{r['predictor']:>9} {r['filter_strength']:>6g} {cells} "
+        lines.append(f"{r['predictor']:>9} {r['filter_strength']:>6g} "
+                     f"{r.get('hourglass_strain', 0.0):>9g} {cells} "
                      f"{r['rows'][-1]['spurious_to_strain']:>9.3g}")
     fe_mm = " ".join(f"{row['ux_h_fe_mm']:>13.3g}" for row in res["runs"][0]["rows"])
     lines.append(f"{'FE u_x(0.5, h) [mm]':>16} {fe_mm}")

@@ -1,5 +1,8 @@
 """A stiffness on the hourglass strain at the virtual particles: a study
-for issue 9's corner zig-zag, measured and not built.
+for issue 9's corner zig-zag.  Its second family's gated variant
+(``CELL``, with the gate) is what tsph_core ships as ``[numerics]
+hourglass_strain`` (tsph_core/hourglass.py); tests/test_hourglass_strain.py
+checks that the shipped control and this script's class agree.
 
 The spurious-mode diagnostic (docs/numerics.md, "Spurious-mode energy")
 measures at each virtual particle the *hourglass strain*
@@ -44,7 +47,8 @@ model's yield check holds at t^n), so that it does not resist the
 shear bands.
 
 Four parts (reference backend; a subclass of the integrator, installed
-on a built Simulation: nothing in tsph_core changes):
+on a built Simulation, so that the variants tsph_core does not ship can
+be measured beside the one it does):
 
 1. The elastic half sample under the C^2-smooth load of
    benchmarks/fe_reference.py against FE 40 x 80 Q9 elements: tsph / FE
@@ -138,54 +142,12 @@ def _near_tractions(sim, reach):
 
 
 def cell_filter_operator(scene):
-    r"""The cell filter ``M`` (real -> real, CSR) of a 2D lattice whose
-    virtual particles are the cell centres: ``sigma -= eps M sigma``.
+    """The cell filter ``M`` of the hourglass-strain control, which
+    tsph_core now ships (:func:`tsph_core.hourglass.cell_filter`; its
+    docstring has the formula)."""
+    from tsph_core.hourglass import cell_filter
 
-    With ``s_ck = sign((x_k - x_c)(y_k - y_c)) = +-1`` at the four corners
-    k of cell c:
-
-        g_c = 1/4 sum_k s_ck f_k            (the cell's Q4 hourglass
-                                             coefficient, Flanagan &
-                                             Belytschko, IJNME 17, 1981)
-        h = [1/2 (I - A)]^2 g               (A: the mean over the cell's
-                                             edge neighbours, 2 to 4)
-        (M f)_r = 1/n_r sum_{c at r} s_cr h_c   (n_r: the cells at r)
-
-    ``g`` is zero for linear and for x^2, y^2 fields, and the bilinear
-    ``xy`` gives the same ``g`` in every cell, which ``I - A`` removes:
-    ``M`` vanishes on every quadratic field, at the boundary rows too,
-    where ``(I - P)^2`` of the shipped filter does not, and so it leaves the
-    free side's imposed tractions and the corner's smooth field alone.  The
-    checkerboard ``(-1)^(i+j)`` gives ``g_c = +-1`` alternating from cell
-    to cell, ``h = g``, and ``M f = f``: eigenvalue 1, so the filter damps
-    it by ``1 - eps`` a step, as the shipped filter does in the interior.
-    The free side's odd-even column alone has ``f . M f / f . f = 0.35``.
-    Measured on the 21 x 41 half sample, the spectrum is real, in [0, 1]."""
-    import scipy.sparse as sp
-
-    x, xv, d = scene.real.x, scene.virtual.x, scene.spacing
-    lo = x.min(axis=0)
-    at = {tuple(k): n for n, k in enumerate(np.rint((x - lo) / d).astype(int))}
-    cells = np.rint((xv - lo) / d - 0.5).astype(int)  # each cell's lower-left corner
-    rows, cols, vals = [], [], []
-    for c, (i, j) in enumerate(cells):
-        for (di, dj), sign in (((0, 0), 1), ((1, 0), -1), ((0, 1), -1), ((1, 1), 1)):
-            rows.append(c)
-            cols.append(at[i + di, j + dj])  # KeyError: not a lattice of cells
-            vals.append(0.25 * sign)
-    g = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(x)))
-    cell_at = {tuple(k): n for n, k in enumerate(cells)}
-    rows, cols, vals = [], [], []
-    for c, (i, j) in enumerate(cells):
-        near = [cell_at[q] for q in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1))
-                if q in cell_at]
-        rows += [c] * (len(near) + 1)
-        cols += [c] + near
-        vals += [0.5] + [-0.5 / len(near)] * len(near)
-    half = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(xv)))
-    per_real = np.asarray((g != 0).sum(axis=0)).ravel()
-    back = sp.diags(1.0 / per_real) @ (4.0 * g).T
-    return (back @ half @ half @ g).tocsr()
+    return cell_filter(scene)
 
 
 @contextlib.contextmanager

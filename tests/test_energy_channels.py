@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import tsph_core as tsph
-from tsph_core import energy, fused, integrator
+from tsph_core import energy, fused, hourglass, integrator
 from tsph_core.case import read_data
 from tsph_core.loads import RampLoad
 
@@ -31,15 +31,25 @@ def _stored(sim, velocity, stress):
     return energy.kinetic(V, sim.density, velocity) + energy.strain(V, sim.compliance, stress)
 
 
-def test_the_filter_channel_is_the_energy_the_filter_removes():
-    sim = tsph.Simulation(_case("soil_elastic.toml"))
+@pytest.mark.parametrize("control", [False, True])
+def test_the_filter_channel_is_the_energy_the_filter_removes(control):
+    """The shipped filter, or with the hourglass-strain control its velocity
+    part and the cell filter on the stress (tsph_core/hourglass.py)."""
+    case = _case("soil_elastic.toml")
+    case.numerics.hourglass_strain = 0.3 if control else 0.0
+    sim = tsph.Simulation(case)
     ig, sc = sim.integrator, sim.scene
     rng = np.random.default_rng(3)
     dim, ns = sc.dim, sim.elastic.shape[0]
     u = np.column_stack([rng.normal(0, 1.0, (sc.real.n, dim)),
                          rng.normal(0, 1e5, (sc.real.n, ns))])
     eps = 0.3
-    filtered = u - integrator.fourth_order_filter(sc, u.copy(), eps)
+    correction = integrator.fourth_order_filter(sc, u.copy(), eps)
+    cell = ig._cell_out
+    if control:
+        correction[:, dim:] = eps * (hourglass.cell_filter(sc) @ u[:, dim:])
+        fused.cell_correction(*ig._cell, eps, u, dim, cell)
+    filtered = u - correction
     removed = _stored(sim, u[:, :dim], u[:, dim:]) - _stored(sim, filtered[:, :dim],
                                                               filtered[:, dim:])
     assert removed > 0  # the filter dissipates
@@ -52,7 +62,8 @@ def test_the_filter_channel_is_the_energy_the_filter_removes():
     fused.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, none, none, none, np.zeros(0),
                  np.zeros(1), 1e-4, eps, velocity, stress, np.zeros_like(velocity),
                  np.zeros_like(stress), np.zeros_like(stress), work, a, b, d,
-                 sc.real.volume, sim.density, sim.compliance, channels, np.zeros(sc.real.n))
+                 sc.real.volume, sim.density, sim.compliance, channels, np.zeros(sc.real.n),
+                 cell)
     assert np.allclose(np.column_stack([velocity, stress]), filtered, rtol=1e-12, atol=1e-9)
     assert channels[0] == pytest.approx(removed, rel=1e-10)
     assert channels[1] == 0.0
@@ -85,7 +96,7 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
     fused.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *ig._impose,
                  ig._slots_end.values(dt), dt, eps, r.velocity, r.stress, sim.displacement,
                  sim.strain, ig.strain_rate, u, a, b, d, sc.real.volume, sim.density,
-                 sim.compliance, channels, np.zeros(sc.real.n))
+                 sim.compliance, channels, np.zeros(sc.real.n), ig._cell_out)
     V, rho = sc.real.volume, sim.density
     expected = 0.5 * rho * np.sum(V[:, None] * (r.velocity ** 2 - v_scheme ** 2))
     assert np.max(r.velocity[:, 1]) == pytest.approx(10.0)

@@ -133,6 +133,81 @@ def test_the_hourglass_control_removes_the_zig_zag(pair):
     assert abs(sim.balance() - 1) < 2e-3
 
 
+def test_the_hourglass_strain_control_holds_the_free_column(pair):
+    """With ``[numerics] hourglass_strain = 0.3`` (tsph_core/hourglass.py) the
+    first five particles above the fixed corner and below the loaded one
+    are within 25 % of FE (issue 9 acceptance 1 at this lattice), the
+    whole field is closer to FE and the spurious-mode energy is below 0.1 %
+    of the strain energy (acceptance 4 on this example).  Measured against
+    this FE at 21 x 41, t = 0.1 s: tsph / FE 1.229 / 1.057 / 1.060 / 1.031 /
+    1.039 on both columns (5.83 / 0.18 / 1.84 / 1.08 / 1.14 without); u_x
+    over all particles 0.017 (0.126), v_y 0.0008 (0.0144), sigma_yy off the
+    corners 0.0053 (0.0084); spurious energy 1.2e-4 of U (0.082); balance
+    1.0021: the control's stress does work no energy stores."""
+    sim0, fe = pair
+    case = tsph_case("soil_elastic.toml", 21, T)
+    case.numerics.hourglass_strain = 0.3
+    sim = tsph.Simulation(case)
+    sim.advance()
+    pts = sim.real.x
+    assert np.allclose(sim0.real.x, pts)
+    x, y = pts.T
+    u_fe, v_fe, s_fe = fe.displacement_at(pts, 0), fe.velocity_at(pts, 0), fe.stress_at(pts, 0)
+    low, high = fe_column(x, y)
+    for rows in (low, high):
+        ratio = sim.displacement[rows, 0] / u_fe[rows, 0]
+        assert np.all(np.abs(ratio - 1) < 0.25), ratio
+        assert np.all(np.diff(sim.displacement[rows, 0]) * np.sign(np.diff(u_fe[rows, 0])) > 0)
+        assert sim0.displacement[rows[0], 0] / u_fe[rows[0], 0] > 4  # the default, for scale
+    every = np.ones(len(x), dtype=bool)
+    off = (np.hypot(x - 0.5, y) > 0.05) & (np.hypot(x - 0.5, y - 1.0) > 0.05)
+    assert rms(sim.displacement[:, 0], u_fe[:, 0], every) < 0.025
+    assert rms(sim.real.velocity[:, 1], v_fe[:, 1], every) < 0.0015
+    assert rms(sim.real.stress[:, 1], s_fe[:, 1], off) < 0.007
+    assert sim.spurious_energy() < 1e-3 * sim.strain_energy()
+    assert abs(sim.balance() - 1) < 3e-3
+
+
+def _first_row_against_fe(end, filter_strength):
+    """tsph / FE for u_x at (0.5, h) and (0.5, 1 - h), 21 x 41, every 0.02 s
+    from 0.06 s (the load's ramp ends at 0.05 s) to ``end``, with the
+    hourglass-strain control (benchmarks/corner_growth.py measures it to
+    0.6 s against FE 40 x 80)."""
+    from corner_growth import track
+
+    times = tuple(np.round(np.arange(0.06, end + 1e-9, 0.02), 3))
+    fe = fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=times, **MAT)
+    case = tsph_case("soil_elastic.toml", 21, end)
+    case.numerics.hourglass_strain = 0.3
+    case.numerics.filter_strength = filter_strength
+    rows = track(tsph.Simulation(case), fe, times)
+    return np.array([(r["ratio_h"], r["ratio_1_minus_h"]) for r in rows])
+
+
+@pytest.mark.parametrize("filter_strength", [0.1, 0.0])
+def test_the_controlled_first_row_does_not_grow_to_0_2_s(filter_strength):
+    """Issue 9 acceptance 2, reduced for the default suite (the 0.6 s run is
+    the stress test below): with the default filter and with none, u_x at
+    the particles next to the two corners stays within 30 % of FE once the
+    load's ramp is over.  Measured: 1.259 (1.263 with no filter) at 0.06 s,
+    falling to 1.213 (1.181) at 0.2 s.  During the ramp it is higher, so
+    the acceptance's "throughout" does not hold there: 1.349 (1.358) at
+    0.02 s and 1.294 (1.301) at 0.04 s."""
+    ratio = _first_row_against_fe(0.2, filter_strength)
+    assert np.all(np.abs(ratio - 1) < 0.3), ratio
+    assert ratio[-1].max() <= ratio[0].min()  # it falls in time: no growth
+
+
+@pytest.mark.stress
+@pytest.mark.parametrize("filter_strength", [0.1, 0.0])
+def test_the_controlled_first_row_does_not_grow_to_0_6_s(filter_strength):
+    """Acceptance 2 in full: to 0.6 s.  Measured 1.210 (1.133 with no filter)
+    at 0.6 s."""
+    ratio = _first_row_against_fe(0.6, filter_strength)
+    assert np.all(np.abs(ratio - 1) < 0.3), ratio
+    assert ratio[-1].max() <= ratio[0].min()
+
+
 def test_a_free_side_that_follows_the_interior_is_closer_to_fe(pair):
     """``[numerics] free_side = "follow"`` (tsph_core.boundary.Following):
     the free side's velocity from the particle one spacing in and the
@@ -202,6 +277,17 @@ def test_gamma_2_bands_match_fe():
                                                                rel=0.15)
         assert abs(f["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.02
     np.testing.assert_allclose(f["syy_tsph"], r["syy_fe"], rtol=0.03)
+    # with the hourglass-strain control (its yield gate leaves the bands
+    # free), where the defaults stand.  Measured: 45.8 / 45.8 deg, band means
+    # 0.238 / 0.244, 0.532 / 0.468 m, sigma_yy -4.4, +1.3, -3.9 %
+    h = viscoplastic(2.0, 21, 20, numerics={"hourglass_strain": 0.3})
+    assert h["fe"] == r["fe"]
+    for k in range(2):
+        assert abs(h["tsph"]["bands"][k]["inclination_deg"] - fe_bands[k]["inclination_deg"]) < 2.0
+        assert h["tsph"]["band_mean_ebar"][k] == pytest.approx(r["fe"]["band_mean_ebar"][k],
+                                                               rel=0.15)
+        assert abs(h["tsph"]["axis_y"][k] - r["fe"]["axis_y"][k]) < 0.03
+    np.testing.assert_allclose(h["syy_tsph"], r["syy_fe"], rtol=0.05)
 
 
 def test_at_regular_corners_the_free_column_matches_fe():

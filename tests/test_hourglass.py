@@ -14,6 +14,7 @@ from tsph_core import hourglass, scene
 from tsph_core.stability import step_matrix
 
 from setups import BOUNDARY_SETS, boundary_set, elastic_case
+from zigzag import free_column_pattern
 
 
 def _stiffness(sc):
@@ -107,32 +108,12 @@ def test_energy_with_the_control_does_not_grow_in_100000_steps(bset, kappa, cfl)
     assert e <= e0 * (1 + 1e-10)
 
 
-def _free_column_zig_zag(kappa, steps=1500):
-    """Inject v_x = (-1)^j on the free column of the elastic soil sample,
-    its top held still (no load); return the zig-zag amplitude of u_x there
-    after each step."""
-    case = tsph.load_case("examples/soil_elastic.toml",
-                          overrides=["geometry.nx=11", "geometry.ny=21", f"numerics.hourglass={kappa}"])
-    (top,) = [b for b in case.boundary if b.side == "top"]
-    top.velocity["y"] = 0.0
-    sim = tsph.Simulation(case)
-    nx, ny = 11, 21
-    j = np.arange(2, ny - 2)
-    col = j * nx + nx - 1
-    sim.real.velocity[col, 0] = 0.01 * (-1.0) ** j
-    amp = []
-    for _ in range(steps):
-        sim.step(1)
-        amp.append(abs(np.mean((-1.0) ** j * sim.displacement[col, 0])))
-    return np.array(amp)
-
-
 def test_an_injected_zig_zag_is_held_by_the_control():
     """Without the control the pattern has no stiffness: its displacement
     keeps growing or stays where the damping of its velocity left it.  With
     it the pattern oscillates about zero, as a stiff mode does."""
-    free = _free_column_zig_zag(0.0)
-    held = _free_column_zig_zag(1.0)
+    free, _ = free_column_pattern("hourglass", 0.0)
+    held, _ = free_column_pattern("hourglass", 1.0)
     late = slice(len(free) // 2, None)
     assert free[late].min() > 0.5 * free.max()          # not restored
     assert held[late].max() < 0.1 * free[late].min()    # restored

@@ -184,6 +184,18 @@ class Numerics(_Strict):
         "2D only; with its stiffest pattern turning by sqrt(5.09 kappa) c dt / spacing <= 1.8 "
         "per step (kappa <= 1 up to cfl 0.79; docs/numerics.md) [-]",
     )
+    hourglass_strain: Real = Field(
+        default=0.0, ge=0.0, le=0.3,
+        description="hourglass-strain control kappa: step 1's stress gains kappa D times the "
+        "hourglass strain sym(G_rv u) - N_rv eps at the virtual particles, with a viscosity "
+        "on its rate, except where the real particles yield, and the filter's stress part "
+        "becomes the cell filter, zero on quadratic fields up to the boundary rows "
+        "(tsph_core/hourglass.py). Against finite elements it holds the odd-even zig-zag on "
+        "free sides next to fixed or loaded corners to 1.21 times FE's u_x at the first "
+        "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without); 0 (default) is off, "
+        "0.3 the measured setting and the largest accepted; 2D lattices only, not with the "
+        "hourglass control or free_side = 'follow' (docs/numerics.md) [-]",
+    )
     free_side: Literal["momentum", "follow"] = Field(
         default="momentum",
         description="the velocity of a free side (a side with no constraint: every "
@@ -354,6 +366,18 @@ class Case(_Strict):
                              "(numerics.hourglass > 0) is unstable: on a 9 x 9 lattice with a "
                              "fixed base and top the step grows by 8e-4 at cfl 0.5; use one "
                              "of the two")
+        if self.numerics.hourglass_strain:
+            if bar:
+                raise ValueError("numerics.hourglass_strain: the hourglass-strain control is "
+                                 "for 2D lattices (a bar has no corner modes); set it to 0")
+            if self.numerics.hourglass:
+                raise ValueError("numerics.hourglass_strain: use one hourglass control, "
+                                 "numerics.hourglass or numerics.hourglass_strain, not both")
+            if self.numerics.free_side == "follow":
+                raise ValueError("numerics.hourglass_strain: with free_side = 'follow' the "
+                                 "first row of the elastic half sample is 1.5-1.8 times FE "
+                                 "and the gamma = 2 bands break up (docs/numerics.md); use "
+                                 "free_side = 'momentum'")
         if self.initial.stress.zz and self.hypothesis != "plane_strain":
             raise ValueError("initial.stress.zz: only plane strain has a sigma_zz "
                              "(geometry.hypothesis = \"plane_strain\")")

@@ -146,7 +146,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
                  cl_row, cl_comp, cl_ptr, cl_src, cl_grad, cl_slot, f_half,
                  im_part, im_col, im_slot, im_sign, f_end, cells, reals, f_now, f_rate,
                  D, inv_rho, dt, eps, velocity, stress, displacement, strain, strain_rate,
-                 u, uh, g2, a, b, d, sv, rate_v, acc, volume, C, channels, per):
+                 u, uh, g2, a, b, d, sv, rate_v, acc, volume, C, channels, per, cell):
     """One elastic two-step update with closure, filter and imposition, in place.
 
     Step 1 (seed eqs. 10, 12) at each virtual particle from the real data::
@@ -170,7 +170,9 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     im_sign * f_end[im_slot]`` in order (later ones win).  Finally
     ``displacement += dt/2 (v_old + v)`` and ``strain += dt eps``.
     ``channels`` gains the energy the filter removes and the work of the
-    velocity constraints (:func:`finish`).
+    velocity constraints (:func:`finish`; ``cell`` is its argument, empty
+    here: the hourglass-strain control calls the phases one by one,
+    :meth:`CompiledIntegrator._elastic`).
     The phases are the functions below, which the taylor coupling
     (:meth:`CompiledIntegrator._taylor`) interleaves with the source.
     """
@@ -184,7 +186,7 @@ def elastic_step(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g,
     advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate)
     finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
-           volume, 1.0 / inv_rho, C, channels, per)
+           volume, 1.0 / inv_rho, C, channels, per, cell)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -446,9 +448,13 @@ def advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate):
 @numba.njit(parallel=True, cache=True)
 def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
-           volume, rho, C, channels, per):
+           volume, rho, C, channels, per, cell):
     """The filter and the constraints on ``u``, then ``u`` back into the
     fields, with the displacement and strain integrals.
+
+    ``cell`` is empty, or (the hourglass-strain control) the cell filter's
+    correction of the stress, ``eps M sigma`` (:func:`cell_correction`),
+    which replaces the fourth-order filter's stress part.
 
     Two energy channels of the step are accumulated (J/m in 2D), so that the
     energy balance can count them (:meth:`tsph_core.Simulation.balance`):
@@ -478,6 +484,9 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
             # d becomes the correction eps (P d - d), computed once per entry
             for c in range(nc):
                 d[i, c] = eps * (b[i, c] - d[i, c])
+            if cell.shape[0]:
+                for c in range(ns):
+                    d[i, dim + c] = cell[i, c]
             e = 0.0
             for c in range(dim):
                 e += rho * d[i, c] * (u[i, c] - 0.5 * d[i, c])
@@ -509,6 +518,75 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
         for c in range(ns):
             stress[i, c] = _flushed(u[i, dim + c])
             strain[i, c] = _flushed(strain[i, c] + dt * strain_rate[i, c])
+
+
+@numba.njit(parallel=True, cache=True)
+def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, tau,
+                   displacement, strain, rate_v, yielding, lost, uh):
+    """The hourglass-strain control's stress (:mod:`tsph_core.hourglass`,
+    :func:`~tsph_core.hourglass.strain_stress`) added to step 1's stress
+    ``uh[:, dim:]`` in 2D::
+
+        uh_s += kappa g D (e + tau (r - N_rv N_vr r)),
+        e = sym(G_rv u) - N_rv eps,   g = clip(1 - N_rv a, 0, 1)
+
+    from the displacement ``u`` and strain ``eps`` at t^n, step 1's rate
+    ``r = rate_v`` and ``yielding`` (``a``, 1 above yield at t^n; empty for
+    a model without a source: ``g = 1``); ``lost`` (real, ns) receives
+    ``N_vr r``.  Engineering strains.  Two parallel loops."""
+    nr, ns = strain.shape
+    nv = rv_ptr.size - 1
+    for i in prange(nr):
+        for c in range(ns):
+            acc = 0.0
+            for k in range(vr_ptr[i], vr_ptr[i + 1]):
+                acc += vr_w[k] * rate_v[vr_idx[k], c]
+            lost[i, c] = acc
+    gated = yielding.size > 0
+    for j in prange(nv):
+        e0 = e1 = e2 = e3 = 0.0
+        a = 0.0
+        for k in range(rv_ptr[j], rv_ptr[j + 1]):
+            src = rv_idx[k]
+            w = rv_w[k]
+            gx = rv_g[k, 0]
+            gy = rv_g[k, 1]
+            ux = displacement[src, 0]
+            uy = displacement[src, 1]
+            e0 += ux * gx - w * (strain[src, 0] + tau * lost[src, 0])
+            e1 += uy * gy - w * (strain[src, 1] + tau * lost[src, 1])
+            e2 += ux * gy + uy * gx - w * (strain[src, 2] + tau * lost[src, 2])
+            if ns == 4:
+                e3 -= w * (strain[src, 3] + tau * lost[src, 3])
+            if gated:
+                a += w * yielding[src]
+        g = kappa
+        if gated:
+            g *= min(max(1.0 - a, 0.0), 1.0)
+        e0 += tau * rate_v[j, 0]
+        e1 += tau * rate_v[j, 1]
+        e2 += tau * rate_v[j, 2]
+        if ns == 4:
+            e3 += tau * rate_v[j, 3]
+        for c in range(ns):
+            acc = D[c, 0] * e0 + D[c, 1] * e1 + D[c, 2] * e2
+            if ns == 4:
+                acc += D[c, 3] * e3
+            uh[j, 2 + c] += g * acc
+
+
+@numba.njit(parallel=True, cache=True)
+def cell_correction(m_ptr, m_idx, m_w, eps, u, dim, out):
+    """``out = eps M sigma``, ``sigma = u[:, dim:]``: the cell filter's
+    correction of the stress (:func:`tsph_core.hourglass.cell_filter`), for
+    :func:`finish`."""
+    ns = out.shape[1]
+    for i in prange(m_ptr.size - 1):
+        for c in range(ns):
+            acc = 0.0
+            for k in range(m_ptr[i], m_ptr[i + 1]):
+                acc += m_w[k] * u[m_idx[k], dim + c]
+            out[i, c] = eps * acc
 
 
 #: magnitudes below this are set to zero at the end of each step
@@ -909,7 +987,7 @@ SERIAL_BELOW = 3000
 
 #: the elastic phases and the compiled functions that call them
 _CHAIN = ("_interpolate_into", "half_step", "predict", "gradients", "advance", "_roundtrip",
-          "finish", "elastic_step", "spurious")
+          "finish", "elastic_step", "spurious", "strain_control", "cell_correction")
 _SERIAL: dict = {}
 
 
@@ -1022,6 +1100,21 @@ class CompiledIntegrator:
         self._following = (following(scene, boundary, elastic)
                            if self.numerics.free_side == "follow" else None)
         self._spurious_bufs = None
+        #: the hourglass-strain control (tsph_core/hourglass.py): the cell
+        #: filter's CSR arrays, ``tau - dt/2 = beta d / c``, and buffers;
+        #: ``_cell_out`` is empty with the control off (:func:`finish`)
+        self._strain_kappa = float(self.numerics.hourglass_strain)
+        self._cell_out = np.zeros((nr if self._strain_kappa else 0, ns))
+        if self._strain_kappa:
+            from . import hourglass
+
+            m = hourglass.cell_filter(scene)
+            self._cell = (m.indptr.astype(np.int64), m.indices.astype(np.int64),
+                          np.ascontiguousarray(m.data, dtype=float))
+            self._strain_lag = (hourglass.STRAIN_VISCOSITY * scene.spacing
+                                / float(np.sqrt(elastic[0, 0] / density)))
+            self._lost = np.zeros((nr, ns))
+            self._yielding = np.zeros(nr if model is not None else 0)
         #: the elastic phases this run calls: serial for a small scene
         entries = scene.rv.indices.size + scene.vr.indices.size
         self.phases = serial_phases() if entries < SERIAL_BELOW else parallel_phases()
@@ -1136,6 +1229,8 @@ class CompiledIntegrator:
         displacement = np.zeros_like(velocity) if displacement is None else displacement
         if self.control is not None:  # kick-step-kick (tsph_core.hourglass.kick)
             self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
+        if self._strain_kappa and self.model is not None:  # the control's gate, at t^n
+            self._yielding[:] = self._active(stress, state)
         if self.model is None:
             self._elastic(t, dt, velocity, stress, displacement, strain)
             self._follow(dt, velocity, stress, displacement)
@@ -1185,59 +1280,97 @@ class CompiledIntegrator:
                 (end.values(t + 0.5 * dt) - end.values(t)) / (0.5 * dt))
 
     def _elastic(self, t, dt, velocity, stress, displacement, strain):
+        if self._strain_kappa:
+            self._phase_by_phase(t, dt, velocity, stress, displacement, strain)
+            return
         self.phases.elastic_step(
             *self._ops, *self._closure, self._slots_half.values(t + 0.5 * dt), *self._impose,
             self._slots_end.values(t + dt), *self._predictor, *self._predictor_data(t, dt),
             self.elastic, 1.0 / self.density, dt, self.numerics.filter_eps, velocity, stress,
             displacement, strain, self.strain_rate, *self._bufs, self.scene.real.volume,
-            self.compliance, self.channels, self._per)
+            self.compliance, self.channels, self._per, self._cell_out)
 
-    def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
-        """The source inside the two steps (seed eqs. 12-13): the elastic
-        phases of :func:`elastic_step` with :func:`source_in_step` over the
-        virtual particles after step 1 and over the real ones in step 2's
-        stress update."""
+    def _active(self, stress, state):
+        """The model's yield check at the real particles, as 0 and 1."""
+        if self._compiled_source:
+            return pointwise.evaluate_active(self.model.kernel, self._prm, stress, state)
+        return source.active(self.model, self.parameters, stress, state)
+
+    def _phase_by_phase(self, t, dt, velocity, stress, displacement, strain, model=None,
+                        state=None):
+        """The step of :func:`elastic_step`, or with ``model`` that of the taylor
+        coupling, one phase at a time, with the hourglass-strain control
+        between them (:meth:`_strain_control`, :meth:`_cell_filter`)."""
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = self._ops
         u, uh, g2, a, b, d, sv, rate_v, acc = self._bufs
-        D, inv_rho, kernel = self.elastic, 1.0 / self.density, self._kernel_at
-        ph = self.phases
-        if self._loaded:
-            self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
+        D, inv_rho, ph = self.elastic, 1.0 / self.density, self.phases
         ph.half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, sv, rate_v)
         if self._predictor[0].size:
             f_now, f_rate = self._predictor_data(t, dt)
             ph.predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, *self._predictor,
                        *self._closure, f_now, *self._impose, f_rate, inv_rho, dt, velocity, sv,
                        acc, uh)
-        integrate = _compiled_source(stress.shape[1], state.shape[1])
+        if model is not None:
+            self._virtual_source(dt, state)
+        if self._strain_kappa:
+            ph.strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D,
+                              self._strain_kappa, 0.5 * dt + self._strain_lag, displacement,
+                              strain, rate_v, self._yielding, self._lost, uh)
+        ph.gradients(vr_ptr, vr_idx, vr_g, *self._closure,
+                     self._slots_half.values(t + 0.5 * dt), uh, g2)
+        ph.advance(D, inv_rho, dt, g2, velocity, stress, u, self.strain_rate)
+        if model is not None:
+            self._real_source(dt, stress, state)
+        eps = self.numerics.filter_eps
+        if self._strain_kappa and eps:
+            ph.cell_correction(*self._cell, eps, u, self.dim, self._cell_out)
+        ph.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
+                  self._slots_end.values(t + dt), dt, eps, velocity, stress, displacement,
+                  strain, self.strain_rate, u, a, b, d, self.scene.real.volume, self.density,
+                  self.compliance, self.channels, self._per, self._cell_out)
+
+    def _taylor(self, t, dt, velocity, stress, state, displacement, strain):
+        """The source inside the two steps (seed eqs. 12-13): the elastic
+        phases of :func:`elastic_step` with :func:`source_in_step` over the
+        virtual particles after step 1 (:meth:`_virtual_source`) and over the
+        real ones in step 2's stress update (:meth:`_real_source`)."""
+        if self._loaded:
+            self._stiffs, self._stiff_id = self._held_stiffnesses(t + dt)
+        self._phase_by_phase(t, dt, velocity, stress, displacement, strain, self.model, state)
+        self.dissipated = float(self._work.sum())
+        self._follow(dt, velocity, stress, displacement, self._plastic, state)
+
+    def _virtual_source(self, dt, state):
+        """Step 1's source: each virtual particle integrated over dt/2 from
+        ``N_rv sigma``, ``N_rv q`` at step 1's strain rate, into ``u_half``."""
+        rv_ptr, rv_idx, rv_w = self._ops[:3]
+        uh, sv, rate_v = self._bufs[1], self._bufs[6], self._bufs[7]
+        integrate = _compiled_source(sv.shape[1], state.shape[1])
         q_half = self._q_half
-        ph._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
-        integrate(kernel, self._prm, self._virtual_stiff, self._virtual_id, D, self.compliance,
-               self._virtual_volume, sv, q_half, rate_v, 0.5 * dt, pointwise.RTOL, uh, self.dim,
-               self._virtual_work, self._vstatus)
+        self.phases._interpolate_into(rv_ptr, rv_idx, rv_w, state, q_half)
+        integrate(self._kernel_at, self._prm, self._virtual_stiff, self._virtual_id,
+                  self.elastic, self.compliance, self._virtual_volume, sv, q_half, rate_v,
+                  0.5 * dt, pointwise.RTOL, uh, self.dim, self._virtual_work, self._vstatus)
         bad = np.flatnonzero(self._vstatus)
         if bad.size:  # a virtual particle: name the real one it weighs most
             j = int(bad[0])
             lo, hi = rv_ptr[j], rv_ptr[j + 1]
             heaviest = int(rv_idx[lo + np.argmax(np.abs(rv_w[lo:hi]))])
             self._raise_failed(self._vstatus, np.array([heaviest]))
-        ph.gradients(vr_ptr, vr_idx, vr_g, *self._closure,
-                     self._slots_half.values(t + 0.5 * dt), uh, g2)
-        ph.advance(D, inv_rho, dt, g2, velocity, stress, u, self.strain_rate)
-        n = integrate(kernel, self._prm, self._stiffs, self._stiff_id, D, self.compliance,
-                   self.scene.real.volume, stress, state, self.strain_rate, dt, pointwise.RTOL,
-                   u, self.dim, self._work, self._status)
+
+    def _real_source(self, dt, stress, state):
+        """Step 2's source: each real particle integrated over dt from its own
+        ``sigma^n``, ``q^n`` at step 2's strain rate, into ``u``."""
+        u = self._bufs[0]
+        integrate = _compiled_source(stress.shape[1], state.shape[1])
+        n = integrate(self._kernel_at, self._prm, self._stiffs, self._stiff_id, self.elastic,
+                      self.compliance, self.scene.real.volume, stress, state, self.strain_rate,
+                      dt, pointwise.RTOL, u, self.dim, self._work, self._status)
         self._raise_failed(self._status)
-        plastic = (None if self._following is None else  # for the rate conditions
-                   self._following.plastic_rate(self.strain_rate, stress, u[:, self.dim:], dt))
-        ph.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
-                  self._slots_end.values(t + dt), dt, self.numerics.filter_eps, velocity,
-                  stress, displacement, strain, self.strain_rate, u, a, b, d,
-                  self.scene.real.volume, self.density, self.compliance, self.channels,
-                  self._per)
         self.active_fraction = n / stress.shape[0]
-        self.dissipated = float(self._work.sum())
-        self._follow(dt, velocity, stress, displacement, plastic, state)
+        self._plastic = (None if self._following is None else  # for the rate conditions
+                         self._following.plastic_rate(self.strain_rate, stress,
+                                                      u[:, self.dim:], dt))
 
     def _raise_failed(self, status, rows=None):
         """A :class:`~tsph_core.source.SourceIntegrationError` for the first

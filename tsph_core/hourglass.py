@@ -195,3 +195,122 @@ def kick(ctl: Control | None, boundary, t: float, tau: float, velocity: np.ndarr
         return
     velocity += tau * ctl.acceleration(displacement)
     boundary.impose(t, velocity, stress)
+
+
+# -- the hourglass-strain control ([numerics] hourglass_strain) ----------------
+r"""The second control, ``[numerics] hourglass_strain = kappa`` (off by
+default, 2D lattices only).  Three pieces, measured together
+(docs/numerics.md, "With a cell filter on the stress, a viscosity and a
+yield gate"; benchmarks/hourglass_strain.py):
+
+* **A stress on the hourglass strain** in step 1.  At each virtual particle
+  the strain the displacement has, ``sym(G_rv u)``, and the strain the
+  real particles carry, ``N_rv eps``, agree for a smooth field; their
+  difference ``e = sym(G_rv u) - N_rv eps`` is what the boundary odd-even
+  modes leave, which ``N_rv`` does not see.  Step 1's stress gains
+
+      sigma_half += kappa g D [e^n + (dt/2 + beta d/c) (r - N_rv N_vr r)]
+
+  with ``r`` step 1's strain rate ``eps(G_rv v)``, ``c`` the P-wave speed,
+  ``d`` the spacing, ``beta =`` :data:`STRAIN_VISCOSITY` (the term in
+  ``beta`` is a viscosity on the rate's part the round trip loses) and
+  ``g = clip(1 - N_rv a, 0, 1)``, ``a = 1`` at the real particles above
+  yield at t^n (the yield gate: where the soil flows, a plastic strain
+  incompatibility is not a mode and is not resisted).
+* **The cell filter on the stress** (:func:`cell_filter`), in place of the
+  fourth-order filter's stress part (the velocity keeps it): zero on every
+  quadratic field up to the boundary rows, where ``(I - P)^2`` of the
+  shipped filter removes part of the corner's smooth field and so undoes
+  the stress above.
+* The two are stable together (9 x 9 maps of the four boundary sets and
+  plane strain at cfl 0.1-0.9, 20,000-step runs); without the viscosity
+  the free square grows by 2.8e-4 a step at cfl 0.1.
+
+The control's stress does work that no energy stores: the balance of the
+elastic half sample is 1.0021 at 21 x 41 and falls at first order with
+refinement (1.0005 at 81 x 161).
+"""
+
+#: beta, the viscosity of the hourglass-strain control in units of d / c:
+#: without it the free 9 x 9 square grows by 2.8e-4 a step at cfl 0.1 (beta 1:
+#: 9.6e-5; beta 1.5: 9.0e-6; beta 2: decays; benchmarks/hourglass_strain.py)
+STRAIN_VISCOSITY = 2.0
+
+#: the largest kappa of ``[numerics] hourglass_strain``: measured stable at
+#: 0.3 up to cfl 0.9 with beta 2; kappa 1 blew up (kappa beta cfl = 1)
+STRAIN_KAPPA_MAX = 0.3
+
+
+def cell_filter(scene) -> sp.csr_matrix:
+    r"""The cell filter ``M`` (real -> real) of a 2D lattice whose virtual
+    particles are the cell centres: the hourglass-strain control's stress
+    filter is ``sigma -= eps M sigma``.
+
+    With ``s_ck = sign((x_k - x_c)(y_k - y_c)) = +-1`` at the four corners
+    k of cell c:
+
+        g_c = 1/4 sum_k s_ck f_k          (the cell's Q4 hourglass
+                                           coefficient, Flanagan &
+                                           Belytschko, IJNME 17, 1981)
+        h = [1/2 (I - A)]^2 g             (A: the mean over the cell's
+                                           edge neighbours, 2 to 4)
+        (M f)_r = 1/n_r sum_{c at r} s_cr h_c   (n_r: the cells at r)
+
+    ``g`` is zero for linear fields and for x^2 and y^2, and the bilinear
+    ``xy`` gives the same ``g`` in every cell, which ``I - A`` removes: so
+    ``M`` vanishes on every quadratic field, at the boundary rows too.  The
+    checkerboard ``(-1)^(i+j)`` gives ``g_c = +-1`` alternating from cell
+    to cell, ``h = g`` and ``M f = f``: eigenvalue 1, damped by ``1 - eps``
+    a step, as the shipped filter damps it.  The spectrum is real, in
+    [0, 1] (tests/test_hourglass.py).  Raises ``ValueError`` for a scene
+    that is not a 2D lattice of cells with a virtual particle at each
+    centre."""
+    x, xv, d = scene.real.x, scene.virtual.x, scene.spacing
+    if x.shape[1] != 2:
+        raise ValueError("the hourglass-strain control is for 2D lattices")
+    lo = x.min(axis=0)
+    ij = np.rint((x - lo) / d).astype(int)
+    cells = np.rint((xv - lo) / d - 0.5).astype(int)  # each cell's lower-left corner
+    if (not np.allclose(x, lo + ij * d, atol=1e-9 * d)
+            or not np.allclose(xv, lo + (cells + 0.5) * d, atol=1e-9 * d)):
+        raise ValueError("the hourglass-strain control needs a square lattice with a virtual "
+                         "particle at each cell centre")
+    at = {tuple(k): n for n, k in enumerate(ij)}
+    rows, cols, vals = [], [], []
+    for c, (i, j) in enumerate(cells):
+        for (di, dj), sign in (((0, 0), 1), ((1, 0), -1), ((0, 1), -1), ((1, 1), 1)):
+            k = at.get((i + di, j + dj))
+            if k is None:
+                raise ValueError(f"the hourglass-strain control: virtual particle {c} "
+                                 f"(x = {xv[c].tolist()}) is not the centre of four real ones")
+            rows.append(c)
+            cols.append(k)
+            vals.append(0.25 * sign)
+    g = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(x)))
+    cell_at = {tuple(k): n for n, k in enumerate(cells)}
+    rows, cols, vals = [], [], []
+    for c, (i, j) in enumerate(cells):
+        near = [cell_at[q] for q in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1))
+                if q in cell_at]
+        rows += [c] * (len(near) + 1)
+        cols += [c] + near
+        vals += [0.5] + [-0.5 / len(near) for _ in near]
+    half = sp.csr_matrix((vals, (rows, cols)), shape=(len(xv), len(xv)))
+    per_real = np.asarray((g != 0).sum(axis=0)).ravel()
+    back = sp.diags(1.0 / per_real) @ (4.0 * g).T
+    m = (back @ half @ half @ g).tocsr()
+    m.sort_indices()
+    return m
+
+
+def strain_stress(kappa: float, elastic: np.ndarray, strain: np.ndarray, rate: np.ndarray,
+                  rate_lost: np.ndarray, tau: float, gate: np.ndarray | None) -> np.ndarray:
+    r"""The hourglass-strain control's stress at the virtual particles,
+    ``kappa g D (e + tau (r - N_rv N_vr r))`` (the section's formula), from
+    the hourglass strain ``strain = e``, step 1's rate ``r``, its round trip
+    ``rate_lost = N_rv N_vr r``, ``tau = dt/2 + beta d/c`` and the gate ``g``
+    (None: 1).  Engineering strains, components as the stress's."""
+    out = kappa * (strain + tau * (rate - rate_lost)) @ elastic.T
+    if gate is not None:
+        out *= gate[:, None]
+    return out

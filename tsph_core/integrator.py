@@ -96,6 +96,9 @@ class StepOptions:
     #: hourglass stiffness kappa (:mod:`tsph_core.hourglass`, the case file's
     #: ``[numerics] hourglass``); 0 is off
     hourglass: float = 0.0
+    #: the hourglass-strain control's kappa (:mod:`tsph_core.hourglass`, the
+    #: case file's ``[numerics] hourglass_strain``); 0 is off
+    hourglass_strain: float = 0.0
     #: step 1's velocity predictor: "closed" or "seed"
     #: (:meth:`TaylorIntegrator._step1_velocity`; the case file's "auto" is
     #: resolved by Simulation)
@@ -160,6 +163,11 @@ class TaylorIntegrator:
             scene.real.x, scene.real.volume, scene.spacing, self.numerics.hourglass,
             self.wave_speed) if self.numerics.hourglass else None
         self._kick = hourglass.kick
+        #: the hourglass-strain control: the cell filter (None: off) and
+        #: ``tau - dt/2 = beta d / c`` of its viscosity
+        self._cell = (hourglass.cell_filter(scene) if self.numerics.hourglass_strain
+                      else None)
+        self._strain_lag = hourglass.STRAIN_VISCOSITY * scene.spacing / self.wave_speed
         #: the free sides' particles that follow the interior, or None
         self._following = (following(scene, boundary, elastic)
                            if self.numerics.free_side == "follow" else None)
@@ -209,6 +217,10 @@ class TaylorIntegrator:
             displacement = np.zeros_like(velocity)
         p0 = power(velocity, stress) if power_start is None else power_start
         self._kick(self.control, self.boundary, t, 0.5 * dt, velocity, stress, displacement)
+        if self._cell is not None:  # the control's data at t^n
+            self._at_n = (displacement, np.zeros_like(stress) if strain is None else strain,
+                          None if self.model is None
+                          else source.active(self.model, self.parameters, stress, state))
         v_old = velocity.copy()
         self.channels = np.zeros(2)
         if self.model is not None and self.numerics.source_coupling == "split":
@@ -282,6 +294,8 @@ class TaylorIntegrator:
             state_v = sc.rv.interpolate(state)
             s_half, state_half = self._predict_source(
                 u_v[:, dim:], state_v, rate, s_half, 0.5 * dt)
+        if self._cell is not None:
+            s_half = s_half + self._strain_stress(dt, rate)
         # step 2: virtual (t^{n+1/2}) -> real (t^{n+1}); seed eqs. 11, 13
         u_half = np.concatenate([v_half, s_half], axis=1)
         g = sc.vr.gradient(u_half)
@@ -298,8 +312,11 @@ class TaylorIntegrator:
         if self.numerics.filter_eps:
             before = energy.kinetic(V, rho, velocity) + energy.strain(V, self.compliance, stress)
             u = np.concatenate([velocity, stress], axis=1)
-            u -= fourth_order_filter(sc, u, self.numerics.filter_eps,
-                                     self.numerics.filter_order)
+            correction = fourth_order_filter(sc, u, self.numerics.filter_eps,
+                                             self.numerics.filter_order)
+            if self._cell is not None:  # the control's stress filter
+                correction[:, dim:] = self.numerics.filter_eps * (self._cell @ u[:, dim:])
+            u -= correction
             velocity[:] = u[:, :dim]
             stress[:] = u[:, dim:]
             self.channels[0] = before - energy.kinetic(V, rho, velocity) \
@@ -350,6 +367,22 @@ class TaylorIntegrator:
             closed = u_v[:, :dim] + 0.5 * dt * self.scene.rv.interpolate(a)
             v_half[self._cells] = closed[self._cells]
         return v_half
+
+    def _strain_stress(self, dt, rate):
+        """The hourglass-strain control's stress at the virtual particles
+        (:func:`tsph_core.hourglass.strain_stress`) from the displacement,
+        strain and yield check at t^n and step 1's strain rate ``rate``."""
+        from . import hourglass
+
+        sc, ns = self.scene, self.elastic.shape[0]
+        displacement, strain, yielding = self._at_n
+        e = strain_rate(sc.rv.gradient(displacement), ns) - sc.rv.interpolate(strain)
+        gate = None
+        if yielding is not None:
+            gate = np.clip(1.0 - sc.rv.interpolate(yielding[:, None].astype(float))[:, 0], 0.0, 1.0)
+        return hourglass.strain_stress(
+            self.numerics.hourglass_strain, self.elastic, e, rate,
+            sc.rv.interpolate(sc.vr.interpolate(rate)), 0.5 * dt + self._strain_lag, gate)
 
     # -- the viscoplastic source (tsph_core/source.py) ------------------------
     def _predict_source(self, s_interp, q_interp, rate, s_half, tau):

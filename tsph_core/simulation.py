@@ -187,7 +187,8 @@ class Simulation:
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
                      source_coupling=coupling,
-                     hourglass=num.hourglass, predictor=self.predictor,
+                     hourglass=num.hourglass, hourglass_strain=num.hourglass_strain,
+                     predictor=self.predictor,
                      free_side=num.free_side),
         )
         n = self.scene.real.n

@@ -1,0 +1,223 @@
+"""The hourglass-strain control (tsph_core/hourglass.py, ``[numerics]
+hourglass_strain``): its cell filter, its compiled phase against the NumPy
+formula, its stability, and what it does to a boundary odd-even pattern.
+
+Its accuracy against the independent finite-element oracle is in
+tests/test_fe_comparison.py; docs/numerics.md has the measurements.
+"""
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+from tsph_core import fused, hourglass, scene
+from tsph_core.integrator import strain_rate
+from tsph_core.stability import step_matrix
+
+from setups import BOUNDARY_SETS, boundary_set, elastic_case
+from zigzag import free_column_pattern
+
+KAPPA = 0.3
+
+
+def _lattice(nx=11, ny=21):
+    return scene.rectangle(0.05 * (nx - 1), 0.05 * (ny - 1), nx, ny, 1.0)
+
+
+def test_the_cell_filter_vanishes_on_quadratics_at_every_particle():
+    """Boundary rows and corners included, where the shipped filter's
+    ``(I - P)^2`` does not vanish (tests/test_operators.py)."""
+    sc = _lattice()
+    m = hourglass.cell_filter(sc)
+    x, y = sc.real.x.T
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        c = rng.normal(size=6)
+        f = c[0] + c[1] * x + c[2] * y + c[3] * x * x + c[4] * x * y + c[5] * y * y
+        assert np.abs(m @ f).max() < 1e-12 * np.abs(f).max()
+    # not trivially zero: a quartic with a cross term is seen, at O(d^4) (a
+    # function of x alone, or y alone, has no cell hourglass coefficient)
+    f = (x / x.max()) ** 3 * y / y.max()
+    assert np.abs(m @ f).max() > 1e-5
+
+
+def test_the_cell_filter_keeps_the_checkerboard_and_has_a_spectrum_in_0_1():
+    """The checkerboard is an eigenvector with eigenvalue 1 (damped by 1 - eps
+    a step, as by the shipped filter); every eigenvalue is real, in [0, 1],
+    so the filter never amplifies."""
+    nx, ny = 11, 21
+    sc = _lattice(nx, ny)
+    m = hourglass.cell_filter(sc)
+    i, j = np.tile(np.arange(nx), ny), np.repeat(np.arange(ny), nx)
+    board = (-1.0) ** (i + j)
+    assert np.abs(m @ board - board).max() < 1e-12
+    lam = np.linalg.eigvals(m.toarray())
+    assert np.abs(lam.imag).max() < 1e-10
+    assert lam.real.min() > -1e-12 and lam.real.max() < 1 + 1e-12
+
+
+def test_the_cell_filter_refuses_a_scene_that_is_not_a_lattice_of_cells():
+    import dataclasses
+
+    sc = _lattice(5, 5)
+    jittered = sc.real.x.copy()
+    jittered[7] += 0.1 * sc.spacing
+    bad = dataclasses.replace(sc, real=dataclasses.replace(sc.real, x=jittered))
+    with pytest.raises(ValueError, match="square lattice"):
+        hourglass.cell_filter(bad)
+
+
+@pytest.mark.parametrize("ns", [3, 4])
+@pytest.mark.parametrize("gated", [False, True])
+def test_the_compiled_phase_is_the_numpy_formula(ns, gated):
+    """:func:`tsph_core.fused.strain_control` against
+    :func:`tsph_core.hourglass.strain_stress` with the operators of
+    :mod:`tsph_core.operators` (plane stress and plane strain, with and
+    without the yield gate), on random fields."""
+    sc = _lattice(9, 13)
+    nr, nv = sc.real.n, sc.virtual.n
+    rng = np.random.default_rng(ns + 2 * gated)
+    u, eps = rng.normal(size=(nr, 2)), rng.normal(size=(nr, ns))
+    if ns == 4:
+        eps[:, 3] = 0.0  # plane strain: eps_zz = 0
+    rate = rng.normal(size=(nv, ns))
+    if ns == 4:
+        rate[:, 3] = 0.0
+    yielding = (rng.random(nr) < 0.3).astype(float) if gated else np.zeros(0)
+    d = rng.normal(size=(ns, ns))
+    d = d @ d.T
+    tau = 0.37
+    e = strain_rate(sc.rv.gradient(u), ns) - sc.rv.interpolate(eps)
+    gate = (np.clip(1 - sc.rv.interpolate(yielding[:, None])[:, 0], 0, 1) if gated else None)
+    want = hourglass.strain_stress(KAPPA, d, e, rate, sc.rv.interpolate(sc.vr.interpolate(rate)),
+                                   tau, gate)
+    if gated:  # the gate does act on this data
+        assert 0 < np.count_nonzero(gate < 1) < nv
+    uh = rng.normal(size=(nv, 2 + ns))
+    start = uh.copy()
+    rv, vr = sc.rv, sc.vr
+    fused.strain_control(rv.indptr, rv.indices, rv.interp, rv.grad, vr.indptr, vr.indices,
+                         vr.interp, d, KAPPA, tau, u, eps, rate, yielding,
+                         np.zeros((nr, ns)), uh)
+    assert np.array_equal(uh[:, :2], start[:, :2])
+    got = uh[:, 2:] - start[:, 2:]
+    assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+
+
+@pytest.mark.parametrize("example, end, gate", [("soil_elastic.toml", 0.05, False),
+                                                 ("soil_half.toml", 0.03, True)])
+def test_the_shipped_control_is_the_studied_variant(example, end, gate):
+    """The control as tsph_core ships it, on the reference backend, against
+    the subclass of benchmarks/hourglass_strain.py that measured it (its
+    ``CELL`` variant; gated for the viscoplastic soil, which yields from
+    0.017 s): the docs' measurements are the shipped control's."""
+    import hourglass_strain as study
+
+    over = ["geometry.nx=11", "geometry.ny=21", f"time.end={end}",
+            "numerics.backend='reference'", "numerics.source_coupling='taylor'"]
+    shipped = tsph.Simulation(tsph.load_case(f"examples/{example}", overrides=[
+        *over, f"numerics.hourglass_strain={KAPPA}"]))
+    shipped.advance()
+    _, kappa, mode, beta = study.CELL
+    assert kappa == KAPPA and beta == hourglass.STRAIN_VISCOSITY
+    variant = study._simulation(tsph.load_case(f"examples/{example}", overrides=over),
+                                kappa, mode, beta, gate)
+    with study.stress_filter(mode, variant):
+        variant.step(shipped.step_count)
+    if gate:
+        assert shipped.active_fraction > 0.01  # the gate has something to do
+    for x, y in ((shipped.real.stress, variant.real.stress),
+                 (shipped.displacement, variant.displacement)):
+        assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max()
+
+
+@pytest.mark.parametrize("example, end, edits", [
+    ("soil_elastic.toml", 0.05, []),
+    ("soil_elastic.toml", 0.05, ["geometry.hypothesis='plane_strain'"]),
+    ("soil_elastic.toml", 0.03, ["numerics.filter_strength=0"]),
+])
+def test_the_backends_agree_to_round_off_with_the_control(example, end, edits):
+    runs = []
+    for backend in ("reference", "compiled"):
+        case = tsph.load_case(f"examples/{example}", overrides=[
+            "geometry.nx=11", "geometry.ny=21", f"time.end={end}",
+            f"numerics.hourglass_strain={KAPPA}", f"numerics.backend='{backend}'", *edits])
+        sim = tsph.Simulation(case)
+        sim.advance()
+        runs.append(sim)
+    a, b = runs
+    for x, y in ((a.real.velocity, b.real.velocity), (a.real.stress, b.real.stress),
+                 (a.displacement, b.displacement), (a.strain, b.strain)):
+        assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max()
+    assert b.filter_dissipation == pytest.approx(a.filter_dissipation, rel=1e-10)
+    # and the control does change the run: not a no-op on either backend
+    case = tsph.load_case(f"examples/{example}", overrides=[
+        "geometry.nx=11", "geometry.ny=21", f"time.end={end}", *edits])
+    off = tsph.Simulation(case)
+    off.advance()
+    assert np.abs(off.displacement - b.displacement).max() > 1e-3 * np.abs(b.displacement).max()
+
+
+@pytest.mark.parametrize("hypothesis", ["plane_stress", "plane_strain"])
+@pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
+def test_spectral_radius_with_the_control(bset, hypothesis):
+    """The one-step map over (velocity, stress, displacement, strain) on 9 x 9
+    at cfl 0.1, 0.5 and 0.9.  The growth a defect gives is far above the
+    bound: without the viscosity (beta = 0) the free set grows by 2.8e-4 a
+    step at cfl 0.1, and the cell filter without the control's stress by
+    up to 4e-5 in the symmetry set (benchmarks/hourglass_strain.py); the
+    rigid translations' Jordan blocks give 1 + O(1e-7)."""
+    for cfl in (0.1, 0.5, 0.9):
+        case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl, hypothesis=hypothesis,
+                            hourglass_strain=KAPPA)
+        sim = tsph.Simulation(case)
+        radius = np.abs(np.linalg.eigvals(step_matrix(sim))).max()
+        assert radius <= 1 + 2e-6, (cfl, radius)
+
+
+def test_an_injected_boundary_odd_even_pattern_is_held_and_damped():
+    """Without the control the pattern keeps the displacement its velocity
+    gave it.  With it the pattern is restored and its energy damped: the
+    late amplitude is a small fraction of the uncontrolled one, and the
+    kinetic and strain energy fall."""
+    free, _ = free_column_pattern("hourglass_strain", 0.0)
+    held, left = free_column_pattern("hourglass_strain", KAPPA)
+    late = slice(len(free) // 2, None)
+    assert free[late].min() > 0.5 * free.max()          # not restored
+    assert held[late].max() < 0.1 * free[late].min()    # restored
+    assert left < 0.2, left  # damped, not only stiffened
+
+
+def test_the_case_file_refuses_the_control_where_it_is_not_measured():
+    def load(*edits):
+        return tsph.load_case("examples/soil_elastic.toml",
+                              overrides=[f"numerics.hourglass_strain={KAPPA}", *edits])
+
+    load()  # accepted as it is
+    with pytest.raises(ValueError, match="hourglass_strain.*not both"):
+        load("numerics.hourglass=0.5", "numerics.predictor='seed'")
+    with pytest.raises(ValueError, match="free_side = 'momentum'"):
+        load("numerics.free_side='follow'")
+    with pytest.raises(ValueError, match="less than or equal to 0.3"):
+        tsph.load_case("examples/soil_elastic.toml", overrides=["numerics.hourglass_strain=0.5"])
+    with pytest.raises(ValueError, match="2D lattices"):
+        tsph.load_case("examples/bar_pulse.toml", overrides=[
+            f"numerics.hourglass_strain={KAPPA}"])
+
+
+def test_the_soil_sample_with_the_control_forms_its_bands_and_balances():
+    """The seed's soil_half (gamma = 20, 21 x 41, 0.1 s) with the control: the
+    yield gate leaves the bands free to form, at the 45 deg of the FE
+    reference (issue 9), and the energy balances within 5 % (acceptance 7).
+    Measured: 46.9 / 45.0 deg, balance 0.988 (0.962 without the control)."""
+    from tsph_core.bands import find_bands
+
+    sim = tsph.Simulation(tsph.load_case("examples/soil_half.toml", overrides=[
+        f"numerics.hourglass_strain={KAPPA}"]))
+    sim.advance()
+    assert abs(sim.balance() - 1) < 0.05
+    names = [sv.name for sv in sim.model.state]
+    x, y = sim.real.x.T
+    found = find_bands(x, y, sim.real.state[:, names.index("ebar_vp")])
+    assert len(found) == 2
+    for band in found:
+        assert abs(band.inclination_deg - 45.0) < 3.0, band
