@@ -143,7 +143,7 @@ def test_the_hourglass_strain_control_holds_the_free_column(pair):
     1.039 on both columns (5.83 / 0.18 / 1.84 / 1.08 / 1.14 without); u_x
     over all particles 0.017 (0.126), v_y 0.0008 (0.0144), sigma_yy off the
     corners 0.0053 (0.0084); spurious energy 1.2e-4 of U (0.082); balance
-    1.0021: the control's stress does work no energy stores."""
+    1.0021 (docs/numerics.md: the excess is not the control's own work)."""
     sim0, fe = pair
     case = tsph_case("soil_elastic.toml", 21, T)
     case.numerics.hourglass_strain = 0.3

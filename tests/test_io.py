@@ -39,6 +39,9 @@ def test_every_example_passes_check(path, capsys):
     ("bar_viscoplastic.toml", ['numerics.source_coupling="split"', 'numerics.backend="reference"'],
      "backend reference, predictor closed (auto), source coupling split, filter 0.1"),
     ("soil_elastic.toml", ['numerics.free_side="follow"'], "h_factor 1, free side follow"),
+    ("soil_elastic.toml", ["numerics.hourglass_strain=0.3"],
+     "predictor closed (auto), source coupling none (auto), filter 0.1, h_factor 1, "
+     "hourglass strain 0.3"),
 ])
 def test_check_prints_what_auto_resolves_to(example, sets, expected, capsys):
     overrides = [a for s in sets for a in ("--set", s)]

@@ -303,6 +303,8 @@ def _numerics_line(num, sim) -> str:
              f"filter {num.filter_strength:g}", f"h_factor {num.h_factor:g}"]
     if num.hourglass:
         parts.append(f"hourglass {num.hourglass:g}")
+    if num.hourglass_strain:
+        parts.append(f"hourglass strain {num.hourglass_strain:g}")
     if num.free_side != "momentum":
         parts.append(f"free side {num.free_side}")
     if not num.boundary_closure:

@@ -226,9 +226,12 @@ yield gate"; benchmarks/hourglass_strain.py):
   plane strain at cfl 0.1-0.9, 20,000-step runs); without the viscosity
   the free square grows by 2.8e-4 a step at cfl 0.1.
 
-The control's stress does work that no energy stores: the balance of the
-elastic half sample is 1.0021 at 21 x 41 and falls at first order with
-refinement (1.0005 at 81 x 161).
+The energy balance is not exact with it: 1.0021 on the elastic half
+sample at 21 x 41, falling at first order with refinement (1.0005 at
+81 x 161).  The control's force on the real particles does not explain
+the excess: its own work on their kinetic energy is -0.12 % of the
+external work at 0.1 s, and counting it leaves 1.0033
+(docs/numerics.md).
 """
 
 #: beta, the viscosity of the hourglass-strain control in units of d / c:

@@ -379,7 +379,8 @@ class TaylorIntegrator:
         e = strain_rate(sc.rv.gradient(displacement), ns) - sc.rv.interpolate(strain)
         gate = None
         if yielding is not None:
-            gate = np.clip(1.0 - sc.rv.interpolate(yielding[:, None].astype(float))[:, 0], 0.0, 1.0)
+            above = sc.rv.interpolate(yielding[:, None].astype(float))[:, 0]
+            gate = np.clip(1.0 - above, 0.0, 1.0)
         return hourglass.strain_stress(
             self.numerics.hourglass_strain, self.elastic, e, rate,
             sc.rv.interpolate(sc.vr.interpolate(rate)), 0.5 * dt + self._strain_lag, gate)
