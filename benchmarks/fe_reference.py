@@ -24,21 +24,30 @@ elements, whose nodes are twice as dense as the particles (21 x 41 by
 default; ``--lattices 21 41`` adds 41 x 81).
 
     python benchmarks/fe_reference.py [--lattices 21 41 81] [--fe-elements 80]
+    python benchmarks/fe_reference.py --hourglass-strain 0.3 --lattices 21 41 81 \
+        --fe-elements 160
     python benchmarks/fe_reference.py --gamma 2 [--lattices 21 41] [--follow]
 
-Writes benchmarks/results/fe_reference.json (elastic) or
+Writes benchmarks/results/fe_reference.json (elastic; with
+``--hourglass-strain``, that control on, fe_reference_hourglass_strain.json
+and .txt) or
 fe_reference_gamma2.json (a list, one entry per lattice; with ``--follow``,
 ``free_side = "follow"``, fe_reference_gamma2_follow.json).  Times: FE 40 x 80
 elements elastic about 15 s; tsph 41 x 81 to 0.2 s about 40 s; the gamma = 2
-FE run about 80 s at 20 x 40 elements and about 10 minutes at 40 x 80 (this
-2-core machine).
+FE run about 80 s at 20 x 40 elements and about 10 minutes at 40 x 80;
+the elastic FE run at 160 x 320 elements about 18 minutes (this 2-core
+machine).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
+import platform
 import sys
 import time
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -95,7 +104,9 @@ def rms(a, b, mask):
     return float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2)) / np.sqrt(np.mean(b[mask] ** 2)))
 
 
-def elastic(lattices, fe_elements):
+def elastic(lattices, fe_elements, numerics=None):
+    """The elastic half sample at each lattice against one FE run;
+    ``numerics`` overrides the case's ``[numerics]`` keys."""
     mat = {"density": 2000.0, "E": 8e7, "nu": 0.3}
     t0 = time.perf_counter()
     fe = fo.run(0.5, 1.0, fe_elements, 2 * fe_elements, boundary=fe_boundary(), t_out=TIMES,
@@ -105,6 +116,8 @@ def elastic(lattices, fe_elements):
     print(f"FE reference: {fe_elements} x {2 * fe_elements} Q9 elements, {fe_wall:.1f} s")
     for nx in lattices:
         case = tsph_case("soil_elastic.toml", nx, max(TIMES))
+        for key, value in (numerics or {}).items():
+            setattr(case.numerics, key, value)
         sim = tsph.Simulation(case)
         x, y = sim.real.x.T
         pts = sim.real.x
@@ -134,7 +147,8 @@ def elastic(lattices, fe_elements):
                    "spurious_to_strain": sim.spurious_energy() / sim.energy()["strain"]}
             rows.append(row)
         row["tsph_wall_s"] = time.perf_counter() - t1
-    return {"fe_elements": fe_elements, "fe_wall_s": fe_wall, "rows": rows}
+    return {"fe_elements": fe_elements, "fe_wall_s": fe_wall, "numerics": numerics or {},
+            "rows": rows}
 
 
 def print_elastic(res):
@@ -273,12 +287,27 @@ def main():
                     help="lattices nx (default: 21 41 elastic, 21 viscoplastic)")
     ap.add_argument("--fe-elements", type=int, default=40)
     ap.add_argument("--gamma", type=float, default=None)
+    ap.add_argument("--hourglass-strain", type=float, default=None, metavar="KAPPA",
+                    help="elastic: with [numerics] hourglass_strain = KAPPA, written to "
+                    "fe_reference_hourglass_strain.json and .txt")
     ap.add_argument("--follow", action="store_true",
                     help="viscoplastic: free_side = follow, the default (taylor) coupling "
                     "(docs/numerics.md, \"A free side that follows the interior\")")
     a = ap.parse_args()
     results = ROOT / "benchmarks" / "results"
-    if a.gamma is None:
+    if a.gamma is None and a.hourglass_strain is not None:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            print(f"# {datetime.now().isoformat(timespec='seconds')}, {platform.node()}: "
+                  f"[numerics] hourglass_strain = {a.hourglass_strain:g}")
+            res = elastic(a.lattices or [21, 41], a.fe_elements,
+                          {"hourglass_strain": a.hourglass_strain})
+            print_elastic(res)
+        print(out.getvalue(), end="")
+        (results / "fe_reference_hourglass_strain.json").write_text(
+            json.dumps({"elastic": res}, indent=1))
+        (results / "fe_reference_hourglass_strain.txt").write_text(out.getvalue())
+    elif a.gamma is None:
         res = elastic(a.lattices or [21, 41], a.fe_elements)
         print_elastic(res)
         (results / "fe_reference.json").write_text(json.dumps({"elastic": res}, indent=1))

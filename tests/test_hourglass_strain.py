@@ -221,3 +221,21 @@ def test_the_soil_sample_with_the_control_forms_its_bands_and_balances():
     assert len(found) == 2
     for band in found:
         assert abs(band.inclination_deg - 45.0) < 3.0, band
+
+
+@pytest.mark.parametrize("coupling", ["split", "taylor"])
+def test_the_compiled_gate_is_the_models_yield_check_at_the_step_start(coupling):
+    """The compiled backend's gate (``_yielding``, from the kernel's check) is
+    the model's own ``active`` at t^n, before the split coupling's first
+    relaxation, as the reference backend takes it."""
+    from tsph_core import source
+
+    sim = tsph.Simulation(tsph.load_case("examples/soil_half.toml", overrides=[
+        "geometry.nx=11", "geometry.ny=21", f"numerics.source_coupling='{coupling}'",
+        f"numerics.hourglass_strain={KAPPA}"]))
+    sim.step(int(0.025 / sim.dt))
+    stress, state = sim.real.stress.copy(), sim.real.state.copy()
+    want = source.active(sim.model, sim.parameters, stress, state)
+    assert 0 < want.sum() < want.size  # some yield, some do not
+    sim.step(1)
+    assert np.array_equal(sim.integrator._yielding, want.astype(float))

@@ -28,12 +28,15 @@ def _groups(path):
     return out
 
 
-@pytest.mark.parametrize("extra", [("geometry.nx=11", "geometry.ny=21"),
-                                   ("numerics.hourglass=1", "geometry.nx=11", "geometry.ny=21")],
-                         ids=["default", "hourglass"])
+@pytest.mark.parametrize("extra", [
+    ("geometry.nx=11", "geometry.ny=21"),
+    ("numerics.hourglass=1", "geometry.nx=11", "geometry.ny=21"),
+    ("numerics.hourglass_strain=0.3", "geometry.nx=11", "geometry.ny=21"),
+], ids=["default", "hourglass", "hourglass_strain"])
 def test_a_restarted_run_is_bit_identical_to_an_uninterrupted_one(tmp_path, capsys, extra):
-    """With the hourglass control the displacement is part of the state: the
-    restart must bring it back too."""
+    """With the hourglass control the displacement is part of the state, and
+    with the hourglass-strain control the strain too: the restart must bring
+    them back."""
     whole = tmp_path / "whole.nc"
     tsph.Simulation(_case(extra)).run(whole).close()
 
