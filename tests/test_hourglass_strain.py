@@ -202,6 +202,24 @@ def test_the_case_file_refuses_the_control_where_it_is_not_measured():
     with pytest.raises(ValueError, match="2D lattices"):
         tsph.load_case("examples/bar_pulse.toml", overrides=[
             f"numerics.hourglass_strain={KAPPA}"])
+    with pytest.raises(ValueError, match="h_factor 1 only"):
+        load("numerics.h_factor=0.9")
+
+
+def test_below_h_factor_1_the_control_grows():
+    """Why the case file refuses the control at h_factor < 1: forced, the
+    one-step map at h_factor 0.9, cfl 0.7 grows by more than 1e-2 a step
+    (measured 0.13 fixed, 0.20 symmetry), where at h_factor 1 it is at
+    round-off (the spectral-radius test above)."""
+    from tsph_core.case import StabilityWarning
+
+    with pytest.warns(StabilityWarning, match="h_factor 1 only"):
+        case = tsph.Case.model_validate(
+            elastic_case(2, boundary_set("fixed", 2), n=9, cfl=0.7).model_dump(by_alias=True)
+            | {"numerics": {"hourglass_strain": KAPPA, "h_factor": 0.9}},
+            context={"force": True})
+    sim = tsph.Simulation(case)
+    assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1.01
 
 
 def test_the_soil_sample_with_the_control_forms_its_bands_and_balances():

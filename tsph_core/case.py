@@ -193,8 +193,9 @@ class Numerics(_Strict):
         "(tsph_core/hourglass.py). Against finite elements it holds the odd-even zig-zag on "
         "free sides next to fixed or loaded corners to 1.21 times FE's u_x at the first "
         "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without); 0 (default) is off, "
-        "0.3 the measured setting and the largest accepted; 2D lattices only, not with the "
-        "hourglass control or free_side = 'follow' (docs/numerics.md) [-]",
+        "0.3 the measured setting and the largest accepted; 2D lattices with h_factor 1 only "
+        "(at 0.9 it grows from cfl 0.7), not with the hourglass control or free_side = "
+        "'follow' (docs/numerics.md) [-]",
     )
     free_side: Literal["momentum", "follow"] = Field(
         default="momentum",
@@ -500,6 +501,12 @@ class Case(_Strict):
                     f"is unstable beyond 2); lower numerics.hourglass to "
                     f"{OMEGA_DT_MAX ** 2 / (LAMBDA_MAX * (c * dt / d) ** 2):.3g} or the "
                     "Courant number")
+        if self.numerics.hourglass_strain and abs(self.numerics.h_factor - 1.0) > 1e-12:
+            problems.append(
+                f"numerics.hourglass_strain with numerics.h_factor = "
+                f"{self.numerics.h_factor:g}: the control is measured stable at h_factor 1 "
+                "only (its one-step map grows by 0.13 a step at h_factor 0.9, cfl 0.7, and "
+                "by 0.05 at 0.8, cfl 0.6); use h_factor = 1")
         lo, hi = H_FACTOR_RANGE
         if not lo <= self.numerics.h_factor <= hi:
             problems.append(f"numerics.h_factor = {self.numerics.h_factor:g} is outside the "
