@@ -206,6 +206,25 @@ def test_the_case_file_refuses_the_control_where_it_is_not_measured():
         load("numerics.h_factor=0.9")
 
 
+def test_the_control_is_refused_and_grows_above_its_poisson_ratio_limit(monkeypatch):
+    """Plane strain nu = 0.46 (D_xy / D_xx = 0.852) is accepted and stable;
+    0.47 is refused.  With the limit lifted, 0.48 grows: by more than 1e-4
+    a step in the free set at cfl 0.5 (measured 2.0e-3)."""
+    from tsph_core import case as case_module
+
+    def free(nu):
+        return elastic_case(2, boundary_set("free", 2), n=9, cfl=0.5, hypothesis="plane_strain",
+                            nu=nu, hourglass_strain=KAPPA)
+
+    sim = tsph.Simulation(free(0.46))
+    assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() <= 1 + 2e-6
+    with pytest.raises(ValueError, match="grows for D_xy / D_xx = 0.887"):
+        free(0.47)
+    monkeypatch.setattr(case_module, "STRAIN_RATIO_MAX", 1.0)
+    sim = tsph.Simulation(free(0.48))
+    assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1 + 1e-4
+
+
 def test_below_h_factor_1_the_control_grows():
     """Why the case file refuses the control at h_factor < 1: forced, the
     one-step map at h_factor 0.9, cfl 0.7 grows by more than 1e-2 a step

@@ -126,6 +126,13 @@ class Time(_Strict):
 #: (benchmarks/free_side_stability.py)
 FOLLOW_RATIO_MAX = 0.35
 
+#: the largest D_xy / D_xx (nu in plane stress, nu / (1 - nu) in plane
+#: strain) for which ``hourglass_strain`` was measured stable: the one-step
+#: map of the four boundary sets on 9 x 9 at kappa 0.3, cfl 0.1-0.9, is at
+#: 1 + 6e-7 or less up to plane strain nu = 0.46 (ratio 0.852); at 0.47
+#: (0.887) the free set grows by 5.8e-4 a step at cfl 0.5, at 0.48 by 2.0e-3
+STRAIN_RATIO_MAX = 0.852
+
 
 class Numerics(_Strict):
     h_factor: Real = Field(
@@ -194,8 +201,8 @@ class Numerics(_Strict):
         "free sides next to fixed or loaded corners to 1.21 times FE's u_x at the first "
         "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without); 0 (default) is off, "
         "0.3 the measured setting and the largest accepted; 2D lattices with h_factor 1 only "
-        "(at 0.9 it grows from cfl 0.7), not with the hourglass control or free_side = "
-        "'follow' (docs/numerics.md) [-]",
+        "(at 0.9 it grows from cfl 0.7) and D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), "
+        "not with the hourglass control or free_side = 'follow' (docs/numerics.md) [-]",
     )
     free_side: Literal["momentum", "follow"] = Field(
         default="momentum",
@@ -374,6 +381,15 @@ class Case(_Strict):
             if self.numerics.hourglass:
                 raise ValueError("numerics.hourglass_strain: use one hourglass control, "
                                  "numerics.hourglass or numerics.hourglass_strain, not both")
+            nu = self._parameters.nu
+            ratio = nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
+            if ratio > STRAIN_RATIO_MAX:
+                raise ValueError(
+                    f"numerics.hourglass_strain: the control grows for D_xy / D_xx = "
+                    f"{ratio:.3g} (nu = {nu:g}, {self.hypothesis}); it is stable for at most "
+                    f"{STRAIN_RATIO_MAX:g} (plane strain nu <= "
+                    f"{STRAIN_RATIO_MAX / (1 + STRAIN_RATIO_MAX):.3g}; measured, "
+                    "docs/stability.md); set it to 0")
             if self.numerics.free_side == "follow":
                 raise ValueError("numerics.hourglass_strain: with free_side = 'follow' the "
                                  "first row of the elastic half sample is 1.5-1.8 times FE "
