@@ -5,6 +5,8 @@ formula, its stability, and what it does to a boundary odd-even pattern.
 Its accuracy against the independent finite-element oracle is in
 tests/test_fe_comparison.py; docs/numerics.md has the measurements.
 """
+import warnings
+
 import numpy as np
 import pytest
 
@@ -136,11 +138,17 @@ def test_the_shipped_control_is_the_studied_variant(example, end, gate):
     ("soil_elastic.toml", 0.03, ["numerics.filter_strength=0"]),
 ])
 def test_the_backends_agree_to_round_off_with_the_control(example, end, edits):
+    """The filter off (forced: the control grows without it, slowly) runs the
+    phases without the cell filter's correction."""
+    from tsph_core.case import StabilityWarning
+
     runs = []
     for backend in ("reference", "compiled"):
-        case = tsph.load_case(f"examples/{example}", overrides=[
-            "geometry.nx=11", "geometry.ny=21", f"time.end={end}",
-            f"numerics.hourglass_strain={KAPPA}", f"numerics.backend='{backend}'", *edits])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", StabilityWarning)
+            case = tsph.load_case(f"examples/{example}", force=True, overrides=[
+                "geometry.nx=11", "geometry.ny=21", f"time.end={end}",
+                f"numerics.hourglass_strain={KAPPA}", f"numerics.backend='{backend}'", *edits])
         sim = tsph.Simulation(case)
         sim.advance()
         runs.append(sim)
@@ -204,6 +212,8 @@ def test_the_case_file_refuses_the_control_where_it_is_not_measured():
             f"numerics.hourglass_strain={KAPPA}"])
     with pytest.raises(ValueError, match="h_factor 1 only"):
         load("numerics.h_factor=0.9")
+    with pytest.raises(ValueError, match="filter_strength >= 0.08"):
+        load("numerics.filter_strength=0.05")
 
 
 def test_the_control_is_refused_and_grows_above_its_poisson_ratio_limit(monkeypatch):
@@ -223,6 +233,21 @@ def test_the_control_is_refused_and_grows_above_its_poisson_ratio_limit(monkeypa
     monkeypatch.setattr(case_module, "STRAIN_RATIO_MAX", 1.0)
     sim = tsph.Simulation(free(0.48))
     assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1 + 1e-4
+
+
+@pytest.mark.parametrize("filter_strength, grows", [(0.1, False), (0.0, True)])
+def test_without_the_filter_the_control_grows(filter_strength, grows):
+    """Why the case file asks for filter_strength >= 0.08: on the free 9 x 9
+    square at cfl 0.1 the one-step map with the filter off grows by 1.7e-4
+    a step; with the default 0.1 it stays at 1 + 9e-8."""
+    from tsph_core.case import StabilityWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        case = elastic_case(2, boundary_set("free", 2), n=9, cfl=0.1, force=True,
+                            hourglass_strain=KAPPA, filter_strength=filter_strength)
+    radius = np.abs(np.linalg.eigvals(step_matrix(tsph.Simulation(case)))).max()
+    assert (radius > 1 + 1e-5) if grows else (radius < 1 + 1e-6), radius
 
 
 def test_below_h_factor_1_the_control_grows():

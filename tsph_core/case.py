@@ -133,6 +133,13 @@ FOLLOW_RATIO_MAX = 0.35
 #: (0.887) the free set grows by 5.8e-4 a step at cfl 0.5, at 0.48 by 2.0e-3
 STRAIN_RATIO_MAX = 0.852
 
+#: the smallest ``filter_strength`` with which ``hourglass_strain`` was
+#: measured stable: at 0.08 the maps of the four boundary sets, both
+#: hypotheses, cfl 0.1-0.9, are at 1 + 6.7e-7 or less; at 0.05 the free set
+#: grows by 2.2e-5 a step at cfl 0.1, at 0.02 by 1.0e-4, with the filter off
+#: by 1.7e-4 (its energy 5.7 times its start after 20,000 steps)
+STRAIN_FILTER_MIN = 0.08
+
 
 class Numerics(_Strict):
     h_factor: Real = Field(
@@ -201,8 +208,9 @@ class Numerics(_Strict):
         "free sides next to fixed or loaded corners to 1.21 times FE's u_x at the first "
         "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without); 0 (default) is off, "
         "0.3 the measured setting and the largest accepted; 2D lattices with h_factor 1 only "
-        "(at 0.9 it grows from cfl 0.7) and D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), "
-        "not with the hourglass control or free_side = 'follow' (docs/numerics.md) [-]",
+        "(at 0.9 it grows from cfl 0.7), filter_strength >= 0.08 (with the filter off it "
+        "grows) and D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), not with the hourglass "
+        "control or free_side = 'follow' (docs/numerics.md) [-]",
     )
     free_side: Literal["momentum", "follow"] = Field(
         default="momentum",
@@ -517,6 +525,12 @@ class Case(_Strict):
                     f"is unstable beyond 2); lower numerics.hourglass to "
                     f"{OMEGA_DT_MAX ** 2 / (LAMBDA_MAX * (c * dt / d) ** 2):.3g} or the "
                     "Courant number")
+        if self.numerics.hourglass_strain and self.numerics.filter_strength < STRAIN_FILTER_MIN:
+            problems.append(
+                f"numerics.hourglass_strain with numerics.filter_strength = "
+                f"{self.numerics.filter_strength:g}: the control is measured stable for "
+                f"filter_strength >= {STRAIN_FILTER_MIN:g} (its one-step map grows by 2.2e-5 a "
+                "step at 0.05 and 1.7e-4 with the filter off, free sides, cfl 0.1)")
         if self.numerics.hourglass_strain and abs(self.numerics.h_factor - 1.0) > 1e-12:
             problems.append(
                 f"numerics.hourglass_strain with numerics.h_factor = "
