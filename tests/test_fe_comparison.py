@@ -184,10 +184,12 @@ def _first_row_against_fe(end, filter_strength):
     return np.array([(r["ratio_h"], r["ratio_1_minus_h"]) for r in rows])
 
 
-@pytest.mark.parametrize("filter_strength", [0.1, 0.0])
+@pytest.mark.parametrize("filter_strength", [
+    0.1, pytest.param(0.0, marks=pytest.mark.stress)])  # with no filter (forced): -m stress
 def test_the_controlled_first_row_does_not_grow_to_0_2_s(filter_strength):
     """Issue 9 acceptance 2, reduced for the default suite (the 0.6 s run is
-    the stress test below): with the default filter and with none, u_x at
+    the stress test below): with the default filter (and, with -m stress,
+    with none, which the case file refuses without --force), u_x at
     the particles next to the two corners stays within 30 % of FE once the
     load's ramp is over.  Measured: 1.259 (1.263 with no filter) at 0.06 s,
     falling to 1.213 (1.181) at 0.2 s.  During the ramp it is higher, so

@@ -19,6 +19,9 @@ from setups import BOUNDARY_SETS, boundary_set, elastic_case
 from zigzag import free_column_pattern
 
 KAPPA = 0.3
+#: one worker runs this file, so that one process compiles the control's
+#: phases and their serial copies (pyproject.toml's --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("hourglass_strain")
 
 
 def _lattice(nx=11, ny=21):
