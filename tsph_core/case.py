@@ -368,8 +368,7 @@ class Case(_Strict):
             raise ValueError("numerics.free_side: 'follow' is for 2D lattices (a bar's free "
                              "end keeps its own momentum balance); use 'momentum'")
         if self.numerics.free_side == "follow" and not bar:
-            nu = self._parameters.nu
-            ratio = nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
+            nu, ratio = self._parameters.nu, self._coupling_ratio()
             if ratio > FOLLOW_RATIO_MAX:
                 raise ValueError(
                     f"numerics.free_side: 'follow' grows for D_xy / D_xx = {ratio:.3g} "
@@ -389,8 +388,7 @@ class Case(_Strict):
             if self.numerics.hourglass:
                 raise ValueError("numerics.hourglass_strain: use one hourglass control, "
                                  "numerics.hourglass or numerics.hourglass_strain, not both")
-            nu = self._parameters.nu
-            ratio = nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
+            nu, ratio = self._parameters.nu, self._coupling_ratio()
             if ratio > STRAIN_RATIO_MAX:
                 raise ValueError(
                     f"numerics.hourglass_strain: the control grows for D_xy / D_xx = "
@@ -480,6 +478,13 @@ class Case(_Strict):
         """``time.dt``, or ``time.cfl * spacing / wave speed`` [s]."""
         t = self.time
         return t.dt if t.dt is not None else t.cfl * self.spacing() / self.wave_speed()
+
+    def _coupling_ratio(self) -> float:
+        """``D_xy / D_xx`` of the elastic matrix in 2D: nu in plane stress,
+        nu / (1 - nu) in plane strain (the limits of ``free_side = "follow"``
+        and of ``hourglass_strain`` are in it)."""
+        nu = self._parameters.nu
+        return nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
 
     def _check_time(self, force: bool) -> None:
         """The Courant number and h_factor within the stable map, the step
