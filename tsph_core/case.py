@@ -133,6 +133,10 @@ FOLLOW_RATIO_MAX = 0.35
 #: (0.887) the free set grows by 5.8e-4 a step at cfl 0.5, at 0.48 by 2.0e-3
 STRAIN_RATIO_MAX = 0.852
 
+#: the largest kappa of ``hourglass_strain``: measured stable at 0.3 up to
+#: cfl 0.9 with the viscosity beta = 2; kappa 1 blew up (kappa beta cfl = 1)
+STRAIN_KAPPA_MAX = 0.3
+
 #: the smallest ``filter_strength`` with which ``hourglass_strain`` was
 #: measured stable: at 0.08 the maps of the four boundary sets, both
 #: hypotheses, cfl 0.1-0.9, are at 1 + 6.7e-7 or less; at 0.05 the free set
@@ -199,7 +203,7 @@ class Numerics(_Strict):
         "per step (kappa <= 1 up to cfl 0.79; docs/numerics.md) [-]",
     )
     hourglass_strain: Real = Field(
-        default=0.0, ge=0.0, le=0.3,
+        default=0.0, ge=0.0, le=STRAIN_KAPPA_MAX,
         description="hourglass-strain control kappa: step 1's stress gains kappa D times the "
         "hourglass strain sym(G_rv u) - N_rv eps at the virtual particles, with a viscosity "
         "on its rate, except where the real particles yield, and the filter's stress part "

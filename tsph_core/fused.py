@@ -1300,7 +1300,7 @@ class CompiledIntegrator:
                         state=None):
         """The step of :func:`elastic_step`, or with ``model`` that of the taylor
         coupling, one phase at a time, with the hourglass-strain control
-        between them (:meth:`_strain_control`, :meth:`_cell_filter`)."""
+        between them (:func:`strain_control`, :func:`cell_correction`)."""
         rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, vr_g = self._ops
         u, uh, g2, a, b, d, sv, rate_v, acc = self._bufs
         D, inv_rho, ph = self.elastic, 1.0 / self.density, self.phases

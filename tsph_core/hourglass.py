@@ -62,6 +62,42 @@ odd-even modes"; benchmarks/hourglass.py):
   finite-element u_x;
 * it widens the mesh-limited shear bands of the seed's gamma = 20 soil, so
   it is not on by default.
+
+**The hourglass-strain control**, ``[numerics] hourglass_strain = kappa``
+(off by default; 2D lattices, h_factor 1).  Three pieces, measured
+together (docs/numerics.md, "With a cell filter on the stress, a viscosity
+and a yield gate"; benchmarks/hourglass_strain.py):
+
+* **A stress on the hourglass strain** in step 1.  At each virtual particle
+  the strain the displacement has, ``sym(G_rv u)``, and the strain the
+  real particles carry, ``N_rv eps``, agree for a smooth field; their
+  difference ``e = sym(G_rv u) - N_rv eps`` is what the boundary odd-even
+  modes leave, which ``N_rv`` does not see.  Step 1's stress gains
+
+      sigma_half += kappa g D [e^n + (dt/2 + beta d/c) (r - N_rv N_vr r)]
+
+  with ``r`` step 1's strain rate ``eps(G_rv v)``, ``c`` the P-wave speed,
+  ``d`` the spacing, ``beta =`` :data:`STRAIN_VISCOSITY` (the term in
+  ``beta`` is a viscosity on the rate's part the round trip loses) and
+  ``g = clip(1 - N_rv a, 0, 1)``, ``a = 1`` at the real particles above
+  yield at t^n (the yield gate: where the soil flows, a plastic strain
+  incompatibility is not a mode and is not resisted).
+* **The cell filter on the stress** (:func:`cell_filter`), in place of the
+  fourth-order filter's stress part (the velocity keeps it): zero on every
+  quadratic field up to the boundary rows, where ``(I - P)^2`` of the
+  shipped filter removes part of the corner's smooth field and so undoes
+  the stress above.
+* The two are stable together (9 x 9 maps of the four boundary sets,
+  plane stress and strain, cfl 0.1-0.9; 20,000-step runs); without the
+  viscosity the free square grows by 2.8e-4 a step at cfl 0.1, and the
+  case file's further limits are in docs/stability.md.
+
+The energy balance is not exact with it: 1.0021 on the elastic half
+sample at 21 x 41, falling at first order with refinement (1.0005 at
+81 x 161).  The control's force on the real particles does not explain
+the excess: its own work on their kinetic energy is -0.12 % of the
+external work at 0.1 s, and counting it leaves 1.0033
+(docs/numerics.md).
 """
 from __future__ import annotations
 
@@ -197,51 +233,13 @@ def kick(ctl: Control | None, boundary, t: float, tau: float, velocity: np.ndarr
     boundary.impose(t, velocity, stress)
 
 
-# -- the hourglass-strain control ([numerics] hourglass_strain) ----------------
-r"""The second control, ``[numerics] hourglass_strain = kappa`` (off by
-default, 2D lattices only).  Three pieces, measured together
-(docs/numerics.md, "With a cell filter on the stress, a viscosity and a
-yield gate"; benchmarks/hourglass_strain.py):
-
-* **A stress on the hourglass strain** in step 1.  At each virtual particle
-  the strain the displacement has, ``sym(G_rv u)``, and the strain the
-  real particles carry, ``N_rv eps``, agree for a smooth field; their
-  difference ``e = sym(G_rv u) - N_rv eps`` is what the boundary odd-even
-  modes leave, which ``N_rv`` does not see.  Step 1's stress gains
-
-      sigma_half += kappa g D [e^n + (dt/2 + beta d/c) (r - N_rv N_vr r)]
-
-  with ``r`` step 1's strain rate ``eps(G_rv v)``, ``c`` the P-wave speed,
-  ``d`` the spacing, ``beta =`` :data:`STRAIN_VISCOSITY` (the term in
-  ``beta`` is a viscosity on the rate's part the round trip loses) and
-  ``g = clip(1 - N_rv a, 0, 1)``, ``a = 1`` at the real particles above
-  yield at t^n (the yield gate: where the soil flows, a plastic strain
-  incompatibility is not a mode and is not resisted).
-* **The cell filter on the stress** (:func:`cell_filter`), in place of the
-  fourth-order filter's stress part (the velocity keeps it): zero on every
-  quadratic field up to the boundary rows, where ``(I - P)^2`` of the
-  shipped filter removes part of the corner's smooth field and so undoes
-  the stress above.
-* The two are stable together (9 x 9 maps of the four boundary sets and
-  plane strain at cfl 0.1-0.9, 20,000-step runs); without the viscosity
-  the free square grows by 2.8e-4 a step at cfl 0.1.
-
-The energy balance is not exact with it: 1.0021 on the elastic half
-sample at 21 x 41, falling at first order with refinement (1.0005 at
-81 x 161).  The control's force on the real particles does not explain
-the excess: its own work on their kinetic energy is -0.12 % of the
-external work at 0.1 s, and counting it leaves 1.0033
-(docs/numerics.md).
-"""
+# -- the hourglass-strain control ([numerics] hourglass_strain; module docstring) ---
 
 #: beta, the viscosity of the hourglass-strain control in units of d / c:
 #: without it the free 9 x 9 square grows by 2.8e-4 a step at cfl 0.1 (beta 1:
 #: 9.6e-5; beta 1.5: 9.0e-6; beta 2: decays; benchmarks/hourglass_strain.py)
 STRAIN_VISCOSITY = 2.0
 
-#: the largest kappa of ``[numerics] hourglass_strain``: measured stable at
-#: 0.3 up to cfl 0.9 with beta 2; kappa 1 blew up (kappa beta cfl = 1)
-STRAIN_KAPPA_MAX = 0.3
 
 
 def cell_filter(scene) -> sp.csr_matrix:
@@ -265,7 +263,7 @@ def cell_filter(scene) -> sp.csr_matrix:
     checkerboard ``(-1)^(i+j)`` gives ``g_c = +-1`` alternating from cell
     to cell, ``h = g`` and ``M f = f``: eigenvalue 1, damped by ``1 - eps``
     a step, as the shipped filter damps it.  The spectrum is real, in
-    [0, 1] (tests/test_hourglass.py).  Raises ``ValueError`` for a scene
+    [0, 1] (tests/test_hourglass_strain.py).  Raises ``ValueError`` for a scene
     that is not a 2D lattice of cells with a virtual particle at each
     centre."""
     x, xv, d = scene.real.x, scene.virtual.x, scene.spacing
