@@ -210,6 +210,34 @@ def test_the_controlled_first_row_does_not_grow_to_0_6_s(filter_strength):
     assert ratio[-1].max() <= ratio[0].min()
 
 
+def test_the_quadratic_tangential_fit_brings_the_free_sides_stress_closer_to_fe(pair):
+    """``[numerics] tangential_gradient = "quadratic"`` (tests/test_tangential_gradient.py).
+    Elastic half sample, 21 x 41, hourglass_strain 0.3, t = 0.1 s, against
+    FE 20 x 40: sigma_yy on the free column, more than 0.2 m from the two
+    corners, is four times closer to FE with the quadratic fit (measured
+    0.0127 -> 0.00145), sigma_yy off the corners closer (0.0053 -> 0.0042)
+    and u_x away from them no farther (0.0117 -> 0.0115).
+    benchmarks/free_side_gradient.py has the rates against FE 160 x 320."""
+    _, fe = pair
+    err = {}
+    for tg in ("linear", "quadratic"):
+        case = tsph_case("soil_elastic.toml", 21, 0.1)
+        case.numerics.hourglass_strain = 0.3
+        case.numerics.tangential_gradient = tg
+        sim = tsph.Simulation(case)
+        sim.advance()
+        x, y = sim.real.x.T
+        s_fe = fe.stress_at(sim.real.x, 0)[:, 1]
+        u_fe = fe.displacement_at(sim.real.x, 0)[:, 0]
+        r = np.minimum(np.hypot(x - 0.5, y), np.hypot(x - 0.5, y - 1.0))
+        side = np.isclose(x, 0.5) & (r > 0.2)
+        err[tg] = (rms(sim.real.stress[:, 1], s_fe, side), rms(sim.real.stress[:, 1], s_fe, r > 0.05),
+                   rms(sim.displacement[:, 0], u_fe, r > 0.1))
+    assert err["quadratic"][0] < 0.25 * err["linear"][0], err
+    assert err["quadratic"][1] < err["linear"][1], err
+    assert err["quadratic"][2] < 1.05 * err["linear"][2], err
+
+
 def test_a_free_side_that_follows_the_interior_is_closer_to_fe(pair):
     """``[numerics] free_side = "follow"`` (tsph_core.boundary.Following):
     the free side's velocity from the particle one spacing in and the

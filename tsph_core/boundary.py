@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from .kernel import SUPPORT, cubic_spline
 from .operators import Operator, build_operator
 from .scene import NORMALS, Scene
 
@@ -135,12 +136,14 @@ class BoundaryConditions:
 def compile_boundary(
     scene: Scene,
     specs: dict[str, dict[str, dict[str, TimeFunction]]],
+    tangential: str = "linear",
 ) -> BoundaryConditions:
     """Compile ``{side: {"velocity": {"x": f}, "traction": {"y": g}}}``.
 
     Components missing from a side, and sides missing from ``specs``, are
     traction-free.  Raises ``ValueError`` for an unknown side or a component
-    that is prescribed twice on one side.
+    that is prescribed twice on one side.  ``tangential`` is
+    ``[numerics] tangential_gradient`` (:func:`tangential_closures`).
     """
     dim = scene.dim
     axes = list(AXES)[:dim]
@@ -173,6 +176,8 @@ def compile_boundary(
     # corner shared by a free side and a loaded side carries the load.
     traction.sort(key=lambda tc: tc.value is not _zero)
     closures = build_closures(scene, velocity, traction)
+    if tangential == "quadratic":
+        closures = tangential_closures(scene, velocity, closures)
     return BoundaryConditions(velocity, traction, sides, closures)
 
 
@@ -214,6 +219,115 @@ def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
         )
         closures.append(Closure(comp, rows, known, op, srcs))
     return closures
+
+
+#: support of the quadratic tangential fit, in units of the operators' 2h
+TANGENTIAL_REACH = 1.5
+
+
+def tangential_fit(scene: Scene, i: int, axis: int,
+                   whole: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+    r"""The quadratic-consistent step-2 gradient at the real boundary particle
+    ``i`` of a side whose outward normal lies along ``axis``: ``(J, weights)``
+    over the virtual particles ``J``, weights of shape ``(|J|, dim)``, or None
+    where the stencil is not whole.
+
+    The kernel-weighted least-squares fit of ``1, r, r_a r_b`` (``r = (x_J -
+    x_i) / H``, ``H = 1.5 h``, so that the support ``2H = 3h`` holds three
+    layers of virtual particles inward, the cubic spline of
+    :mod:`tsph_core.kernel`), its gradient the coefficients of ``r`` over
+    ``H``.  It is exact on quadratic fields; the linear fit of
+    :func:`tsph_core.operators.build_operator`, one-sided at a side, is off
+    by ``c`` times the weighted mean normal offset of its stencil (about
+    ``-0.7`` spacings) in the tangential derivative of ``c x_n x_t``: first
+    order.  *Whole* means that the stencil is its own mirror image along
+    the side (checked on the offsets rounded to a thousandth of a
+    spacing), which leaves out the particles within three spacings of a
+    corner, where the fit was measured to do worse than the linear one
+    (docs/numerics.md, "The free side's tangential derivative";
+    ``whole=False`` skips the check, for that measurement).
+    """
+    H = TANGENTIAL_REACH * scene.h
+    rel = (scene.virtual.x - scene.real.x[i]) / H
+    q = np.linalg.norm(rel, axis=1)
+    J = np.flatnonzero(q < SUPPORT * (1.0 - 1e-12))
+    t = 1 - axis
+    key = np.round(rel[J] * H / scene.spacing * 1000).astype(np.int64)
+    mirrored = key.copy()
+    mirrored[:, t] *= -1
+    if whole and set(map(tuple, key)) != set(map(tuple, mirrored)):
+        return None
+    r = rel[J]
+    w = cubic_spline(q[J], H, 2) * scene.virtual.volume[J]
+    basis = np.column_stack([np.ones(J.size), r[:, 0], r[:, 1],
+                             r[:, 0] ** 2, r[:, 0] * r[:, 1], r[:, 1] ** 2])
+    moments = basis.T @ (w[:, None] * basis)
+    if np.linalg.cond(moments) > 1e10:
+        return None
+    coeff = np.linalg.solve(moments, (w[:, None] * basis).T)
+    return J, np.ascontiguousarray((coeff[1:3] / H).T)
+
+
+def tangential_closures(scene: Scene, velocity, closures: list[Closure],
+                        whole: bool = True) -> list[Closure]:
+    """``[numerics] tangential_gradient = "quadratic"``: at the particles of
+    every 2D side whose tangential velocity is not prescribed (free,
+    symmetry and traction sides), the step-2 gradient of the tangential
+    velocity becomes :func:`tangential_fit` where its stencil is whole.
+
+    The velocity's other component, the stresses and every other particle
+    keep their fits.  Where some other side prescribes the tangential
+    component, its :class:`Closure` has a row at every boundary particle and
+    those rows' weights are replaced (a whole stencil reaches no prescribed
+    datum); otherwise a closure with no known data is added.  Both backends
+    read the closures, so neither needs code of its own for this.  A
+    particle where some side prescribes the tangential component (a corner)
+    keeps its fit; ``whole`` is :func:`tangential_fit`'s."""
+    if scene.dim != 2:
+        return closures
+    prescribed = {(vc.side, vc.component) for vc in velocity}
+    held = {(int(i), vc.component) for vc in velocity for i in vc.indices}
+    fits: dict[int, dict[int, tuple]] = {}
+    for side, idx in scene.sides.items():
+        axis = int(np.flatnonzero(np.array(NORMALS[side][:2]))[0])
+        t = 1 - axis
+        if (side, t) in prescribed:
+            continue
+        for i in idx:
+            if (int(i), t) in held:
+                continue
+            fit = tangential_fit(scene, int(i), axis, whole)
+            if fit is not None:
+                fits.setdefault(t, {})[int(i)] = fit
+    out = list(closures)
+    for comp, rows_fit in sorted(fits.items()):
+        at = next((k for k, cl in enumerate(out) if cl.component == comp), None)
+        if at is None:
+            rows = np.array(sorted(rows_fit), dtype=np.int64)
+            op = _csr([rows_fit[int(r)] for r in rows], scene.virtual.n)
+            out.append(Closure(comp, rows, np.zeros(0, dtype=np.int64), op, ()))
+            continue
+        cl, op = out[at], out[at].operator
+        entries = []
+        for r, row in enumerate(cl.rows):
+            if int(row) in rows_fit:
+                entries.append(rows_fit[int(row)])
+            else:
+                lo, hi = op.indptr[r], op.indptr[r + 1]
+                entries.append((op.indices[lo:hi], op.grad[lo:hi]))
+        out[at] = Closure(cl.component, cl.rows, cl.known, _csr(entries, op.n_source),
+                          cl.sources)
+    return out
+
+
+def _csr(entries, n_source: int) -> Operator:
+    """A gradient-only :class:`Operator` from per-row ``(indices, weights)``
+    (its interpolation weights are zero: a closure uses the gradient only)."""
+    counts = [len(j) for j, _ in entries]
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    indices = np.concatenate([j for j, _ in entries]).astype(np.int64)
+    grad = np.ascontiguousarray(np.concatenate([g for _, g in entries]))
+    return Operator(indptr, indices, np.zeros(indices.size), grad, n_source)
 
 
 def _scaled(f: TimeFunction, sign: float) -> TimeFunction:

@@ -231,6 +231,19 @@ class Numerics(_Strict):
         "2D only, not with the hourglass control, and for D_xy / D_xx <= 0.35 (nu <= 0.35 in "
         "plane stress, nu <= 0.259 in plane strain), above which it grows",
     )
+    tangential_gradient: Literal["linear", "quadratic"] = Field(
+        default="linear",
+        description="step 2's gradient of the tangential velocity at the particles of a "
+        "side whose tangential velocity is not prescribed (free, symmetry and traction "
+        "sides): 'linear' (default), the linear-consistent one-sided fit, first order there "
+        "in the tangential derivative, so that the tangential stress on a free side "
+        "converges at first order; 'quadratic', a quadratic-consistent fit over the virtual "
+        "particles within 3h where that stencil is whole (three spacings or more from a "
+        "corner), the rest linear. On the elastic half sample against finite elements, with "
+        "hourglass_strain = 0.3, quadratic halves sigma_yy's error at 81 x 161 and lifts its "
+        "rate from 1.41 to 1.86 (docs/numerics.md, \"The free side's tangential derivative\"); "
+        "2D only, with the boundary closure",
+    )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
         description="'compiled': the fused, threaded Numba step with per-particle source "
@@ -386,6 +399,14 @@ class Case(_Strict):
                              "(numerics.hourglass > 0) is unstable: on a 9 x 9 lattice with a "
                              "fixed base and top the step grows by 8e-4 at cfl 0.5; use one "
                              "of the two")
+        if self.numerics.tangential_gradient == "quadratic":
+            if bar:
+                raise ValueError("numerics.tangential_gradient: 'quadratic' is for 2D "
+                                 "lattices (a bar's end has no tangential direction); use "
+                                 "'linear'")
+            if not self.numerics.boundary_closure:
+                raise ValueError("numerics.tangential_gradient: 'quadratic' is a boundary "
+                                 "closure and needs numerics.boundary_closure = true")
         if self.numerics.hourglass_strain:
             if bar:
                 raise ValueError("numerics.hourglass_strain: the hourglass-strain control is "

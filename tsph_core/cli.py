@@ -307,6 +307,8 @@ def _numerics_line(num, sim) -> str:
         parts.append(f"hourglass strain {num.hourglass_strain:g}")
     if num.free_side != "momentum":
         parts.append(f"free side {num.free_side}")
+    if num.tangential_gradient != "linear":
+        parts.append(f"tangential gradient {num.tangential_gradient}")
     if not num.boundary_closure:
         parts.append("boundary closure off")
     if num.backend == "compiled":

@@ -159,7 +159,7 @@ class Simulation:
             for kind in ("velocity", "traction"):
                 for comp, load in getattr(b, kind).items():
                     side[kind][comp] = build_load(load)
-        self.boundary = compile_boundary(self.scene, specs)
+        self.boundary = compile_boundary(self.scene, specs, num.tangential_gradient)
         self.wave_speed = wave_speed(p.E, p.nu, p.density, dim, self.hypothesis)
         #: number of steps to reach time.end exactly with a uniform dt <= the requested one
         self.n_steps, self.dt = case.steps()

@@ -1,0 +1,154 @@
+"""``[numerics] tangential_gradient = "quadratic"`` (tsph_core/boundary.py,
+``tangential_fit``; docs/numerics.md, "The free side's tangential
+derivative"): the step-2 gradient of the tangential velocity on the sides
+where that velocity is free, as a quadratic-consistent fit."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tsph_core as tsph
+from tsph_core import boundary as bd
+from tsph_core.stability import spectral_radius, step_matrix
+
+from fe_reference import tsph_case
+from setups import BOUNDARY_SETS, boundary_set, elastic_case
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _closures(tangential):
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, 0.01))
+    return sim, bd.compile_boundary(sim.scene, _specs(sim), tangential).closures
+
+
+def _specs(sim):
+    """The half sample's boundary, as compile_boundary takes it."""
+    specs = {}
+    for vc in sim.boundary.velocity:
+        specs.setdefault(vc.side, {"velocity": {}, "traction": {}})["velocity"]["xy"[vc.component]] \
+            = vc.value
+    return specs
+
+
+def test_the_fit_is_exact_on_quadratics_where_the_linear_one_is_first_order():
+    """On ``f = c (x - 0.5) y + y^2 + 3 x^2 - x y + 2 y``, sampled at the
+    virtual particles, the quadratic fit gives the exact gradient at every
+    free-side particle it takes (all but three at each end), and the linear
+    fit's tangential derivative is off by about ``0.7 c d``: first order."""
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, 0.01))
+    sc = sim.scene
+    xv, yv = sc.virtual.x.T
+
+    def f(x, y):
+        return 5.0 * (x - 0.5) * y + y ** 2 + 3 * x ** 2 - x * y + 2 * y
+
+    def exact(x, y):
+        return np.array([5.0 * y + 6 * x - y, 5.0 * (x - 0.5) + 2 * y - x + 2])
+
+    side = sc.sides["right"]
+    linear = sc.vr.gradient(f(xv, yv)[:, None])[:, 0, :]
+    taken = 0
+    for k, i in enumerate(side):
+        fit = bd.tangential_fit(sc, int(i), 0)
+        if fit is None:
+            assert k < 3 or k >= side.size - 3
+            continue
+        J, weights = fit
+        g = f(xv[J], yv[J]) @ weights
+        x, y = sc.real.x[i]
+        assert g == pytest.approx(exact(x, y), abs=1e-9)
+        # the linear fit, one-sided: its tangential derivative is off at first order
+        assert abs(linear[i, 1] - exact(x, y)[1]) > 0.4 * 5.0 * sc.spacing
+        taken += 1
+    assert taken == side.size - 6
+
+
+def test_only_the_free_tangential_velocity_rows_change():
+    """The option replaces the tangential velocity's rows on the free side
+    (x = 0.5) and on the symmetry plane (x = 0), three spacings from the
+    corners: 2 x 35 rows of the v_y closure, nothing else."""
+    sim, linear = _closures("linear")
+    _, quadratic = _closures("quadratic")
+    assert [c.component for c in linear] == [c.component for c in quadratic]
+    changed = {}
+    for a, b in zip(linear, quadratic):
+        assert np.array_equal(a.rows, b.rows) and np.array_equal(a.known, b.known)
+        for r, row in enumerate(a.rows):
+            ga = a.operator.grad[a.operator.indptr[r]:a.operator.indptr[r + 1]]
+            gb = b.operator.grad[b.operator.indptr[r]:b.operator.indptr[r + 1]]
+            if ga.shape != gb.shape or not np.array_equal(ga, gb):
+                changed.setdefault(a.component, []).append(int(row))
+    assert list(changed) == [1]  # v_y
+    x, y = sim.real.x[changed[1]].T
+    assert np.all(np.isclose(x, 0.5) | np.isclose(x, 0.0)) and len(x) == 70
+    h = sim.scene.spacing
+    assert y.min() == pytest.approx(3 * h) and y.max() == pytest.approx(1.0 - 3 * h)
+
+
+def test_a_free_component_gets_a_closure_of_its_own():
+    """Where no side prescribes the tangential component (every side free),
+    the option adds a closure with no known data, on the particles it fits."""
+    sim = tsph.Simulation(elastic_case(2, boundary_set("free", 2)))
+    assert sim.boundary.closures == [] or all(c.component >= 2 for c in sim.boundary.closures)
+    quadratic = bd.compile_boundary(sim.scene, {}, "quadratic").closures
+    added = [c for c in quadratic if c.component < 2]
+    assert sorted(c.component for c in added) == [0, 1]
+    for c in added:
+        assert c.known.size == 0 and c.rows.size == 4 * (13 - 6) // 2
+
+
+@pytest.mark.parametrize("hypothesis", ["plane_stress", "plane_strain"])
+def test_the_backends_agree_to_round_off(hypothesis):
+    """The closures are the backends' common input: reference and compiled
+    agree to 1e-12 with the option (measured 1.4e-15 in plane stress)."""
+    out = []
+    for backend in ("reference", "compiled"):
+        case = tsph_case("soil_elastic.toml", 21, 0.02)
+        case.geometry.hypothesis = hypothesis
+        case.numerics.backend = backend
+        case.numerics.tangential_gradient = "quadratic"
+        sim = tsph.Simulation(case)
+        sim.step(sim.n_steps)
+        out.append(np.concatenate([sim.real.velocity, sim.real.stress], axis=1))
+    assert np.max(np.abs(out[0] - out[1])) <= 1e-12 * np.max(np.abs(out[0]))
+
+
+@pytest.mark.parametrize("bset, kappa", [
+    (b, 0.0) for b in BOUNDARY_SETS if b != "fixed"] + [("free", 0.3)])
+def test_spectral_radius_with_the_quadratic_fit(bset, kappa):
+    """13 x 13, cfl 0.9, every set with a side whose tangential velocity is
+    free, and the free set with the hourglass-strain control.  Measured at
+    most 1 + 6.4e-15 without the control and 1 + 4.9e-7 with it (the
+    control's Jordan blocks at 1, tests/test_hourglass_strain.py; the other
+    sets with the control, ad hoc: docs/numerics.md)."""
+    kw = {"hourglass_strain": kappa} if kappa else {}
+    sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), cfl=0.9,
+                                       tangential_gradient="quadratic", **kw))
+    assert spectral_radius(step_matrix(sim)) <= 1 + (1e-10 if not kappa else 2e-6)
+
+
+def test_energy_does_not_grow_with_the_quadratic_fit(rng):
+    """The symmetry set (a free right side and top) from a random start,
+    5,000 steps at cfl 0.9: no growth."""
+    sim = tsph.Simulation(elastic_case(2, boundary_set("symmetry", 2), cfl=0.9,
+                                       tangential_gradient="quadratic"))
+    r = sim.real
+    r.velocity[:] = rng.normal(size=r.velocity.shape)
+    r.stress[:] = rng.normal(size=r.stress.shape)
+    sim.boundary.impose(0.0, r.velocity, r.stress)
+    e0 = sim.energy()["kinetic"] + sim.energy()["strain"]
+    sim.step(5000)
+    assert sim.energy()["kinetic"] + sim.energy()["strain"] <= e0 * (1 + 1e-10)
+
+
+def test_the_case_file_refuses_it_where_it_does_not_apply():
+    data = tsph.load_case(EXAMPLES / "soil_elastic.toml").model_dump(by_alias=True)
+    data["numerics"]["tangential_gradient"] = "quadratic"
+    data["numerics"]["boundary_closure"] = False
+    with pytest.raises(ValueError, match="tangential_gradient.*boundary_closure"):
+        tsph.Case.model_validate(data)
+    bar = tsph.load_case(EXAMPLES / "bar_pulse.toml").model_dump(by_alias=True)
+    bar["numerics"]["tangential_gradient"] = "quadratic"
+    with pytest.raises(ValueError, match="tangential_gradient.*2D"):
+        tsph.Case.model_validate(bar)
