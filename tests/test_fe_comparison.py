@@ -238,6 +238,39 @@ def test_the_quadratic_tangential_fit_brings_the_free_sides_stress_closer_to_fe(
     assert err["quadratic"][2] < 1.05 * err["linear"][2], err
 
 
+@pytest.mark.stress
+def test_with_the_quadratic_tangential_fit_sigma_yy_converges_at_the_target_rate():
+    """Issue 9 acceptance 3's sigma_yy part, with hourglass_strain 0.3 (about
+    3 min): from 41 x 81 to 81 x 161 at t = 0.1 s against FE 80 x 160,
+    sigma_yy more than 0.05 m from the singular corners converges at 1.41
+    with the linear fit (the free column's first-order row) and at 1.85
+    with the quadratic one; u_x and v_y over all particles at 1.52 / 1.49
+    and 1.53 / 1.45.  Against FE 160 x 320: 1.41 and 1.86
+    (benchmarks/free_side_gradient.py).  v_y far from the corners, 1.56 and
+    1.49, is short of the 1.7 of acceptance 3 either way (docs/numerics.md)."""
+    fe = fo.run(0.5, 1.0, 80, 160, boundary=fe_boundary(), t_out=(T,), **MAT)
+    rates = {}
+    for tg in ("linear", "quadratic"):
+        err = {}
+        for nx in (41, 81):
+            case = tsph_case("soil_elastic.toml", nx, T)
+            case.numerics.hourglass_strain = 0.3
+            case.numerics.tangential_gradient = tg
+            sim = tsph.Simulation(case)
+            sim.step(sim.n_steps)
+            x, y = sim.real.x.T
+            r = np.minimum(np.hypot(x - 0.5, y), np.hypot(x - 0.5, y - 1.0))
+            every = np.ones(x.size, dtype=bool)
+            err[nx] = np.array([
+                rms(sim.displacement[:, 0], fe.displacement_at(sim.real.x, 0)[:, 0], every),
+                rms(sim.real.velocity[:, 1], fe.velocity_at(sim.real.x, 0)[:, 1], every),
+                rms(sim.real.stress[:, 1], fe.stress_at(sim.real.x, 0)[:, 1], r > 0.05)])
+        rates[tg] = np.log2(err[41] / err[81])
+    assert rates["linear"][2] < 1.5, rates  # the defect
+    assert rates["quadratic"][2] >= 1.5, rates
+    assert np.all(rates["quadratic"][:2] >= 1.4), rates
+
+
 def test_a_free_side_that_follows_the_interior_is_closer_to_fe(pair):
     """``[numerics] free_side = "follow"`` (tsph_core.boundary.Following):
     the free side's velocity from the particle one spacing in and the
