@@ -7,7 +7,7 @@ linear-consistent fit to the virtual particles of one side only.  For a
 field with a mixed term ``c n t`` (``n`` along the outward normal, ``t``
 along the side) the fit's tangential derivative at the side is off by
 ``c`` times the weighted mean normal offset of its stencil, about
-``-0.7 d``: first order in the spacing ``d``.  The tangential stress
+``-0.53 d``: first order in the spacing ``d``.  The tangential stress
 (``sigma_yy`` on ``x = 0.5``) is fed by that derivative.
 
 This script runs the elastic half sample (examples/soil_elastic.toml with

@@ -32,19 +32,21 @@ def _specs(sim):
 
 
 def test_the_fit_is_exact_on_quadratics_where_the_linear_one_is_first_order():
-    """On ``f = c (x - 0.5) y + y^2 + 3 x^2 - x y + 2 y``, sampled at the
-    virtual particles, the quadratic fit gives the exact gradient at every
+    """On ``f = c (x - 0.5) y + y^2 + 3 x^2 + 2 y``, sampled at the virtual
+    particles, the quadratic fit gives the exact gradient at every
     free-side particle it takes (all but three at each end), and the linear
-    fit's tangential derivative is off by about ``0.7 c d``: first order."""
+    fit's tangential derivative is off by ``c`` times its stencil's weighted
+    mean normal offset: measured -0.526 spacings, first order."""
     sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, 0.01))
     sc = sim.scene
     xv, yv = sc.virtual.x.T
+    c = 4.0
 
     def f(x, y):
-        return 5.0 * (x - 0.5) * y + y ** 2 + 3 * x ** 2 - x * y + 2 * y
+        return c * (x - 0.5) * y + y ** 2 + 3 * x ** 2 + 2 * y
 
     def exact(x, y):
-        return np.array([5.0 * y + 6 * x - y, 5.0 * (x - 0.5) + 2 * y - x + 2])
+        return np.array([c * y + 6 * x, c * (x - 0.5) + 2 * y + 2])
 
     side = sc.sides["right"]
     linear = sc.vr.gradient(f(xv, yv)[:, None])[:, 0, :]
@@ -59,7 +61,8 @@ def test_the_fit_is_exact_on_quadratics_where_the_linear_one_is_first_order():
         x, y = sc.real.x[i]
         assert g == pytest.approx(exact(x, y), abs=1e-9)
         # the linear fit, one-sided: its tangential derivative is off at first order
-        assert abs(linear[i, 1] - exact(x, y)[1]) > 0.4 * 5.0 * sc.spacing
+        off = (linear[i, 1] - exact(x, y)[1]) / (c * sc.spacing)
+        assert -0.7 < off < -0.4, off
         taken += 1
     assert taken == side.size - 6
 

@@ -239,7 +239,7 @@ def tangential_fit(scene: Scene, i: int, axis: int,
     ``H``.  It is exact on quadratic fields; the linear fit of
     :func:`tsph_core.operators.build_operator`, one-sided at a side, is off
     by ``c`` times the weighted mean normal offset of its stencil (about
-    ``-0.7`` spacings) in the tangential derivative of ``c x_n x_t``: first
+    ``-0.53`` spacings) in the tangential derivative of ``c x_n x_t``: first
     order.  *Whole* means that the stencil is its own mirror image along
     the side (checked on the offsets rounded to a thousandth of a
     spacing), which leaves out the particles within three spacings of a
