@@ -121,11 +121,13 @@ def test_the_backends_agree_to_round_off(hypothesis):
     (b, 0.0) for b in BOUNDARY_SETS if b != "fixed"] + [("free", 0.3)])
 def test_spectral_radius_with_the_quadratic_fit(bset, kappa):
     """13 x 13, cfl 0.9, every set with a side whose tangential velocity is
-    free, and the free set with the hourglass-strain control.  Measured at
-    most 1 + 6.4e-15 without the control and 1 + 4.9e-7 with it (the
+    free, and the free set on 9 x 9 with the hourglass-strain control.
+    Measured at most 1 + 6.4e-15 without the control and 1 + 7.7e-8 with it (the
     control's Jordan blocks at 1, tests/test_hourglass_strain.py; the other
     sets with the control, ad hoc: docs/numerics.md)."""
-    kw = {"hourglass_strain": kappa} if kappa else {}
+    # the control doubles the unknowns: 9 x 9 keeps its matrix small (three
+    # particles a side take the fit there)
+    kw = {"hourglass_strain": kappa, "n": 9} if kappa else {}
     sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), cfl=0.9,
                                        tangential_gradient="quadratic", **kw))
     assert spectral_radius(step_matrix(sim)) <= 1 + (1e-10 if not kappa else 2e-6)
