@@ -21,9 +21,13 @@ tangential_gradient`` (tsph_core/boundary.py, ``tangential_fit``):
 * ``quadratic``: at the particles of the sides whose tangential velocity
   is free, the step-2 gradient of that velocity is a quadratic-consistent
   fit over the virtual particles within 3h, where that stencil is whole
-  (three spacings or more from a corner);
-* ``quadratic to the corners``: the same fit on every such particle but
-  the corner itself (a measurement, not an option);
+  (three spacings or more from a corner), and next to a corner whose other
+  side prescribes the component, the same fit over the virtual particles
+  and the prescribed data within 4h (``boundary.corner_fit``);
+* ``quadratic to the corners``: the 3h fit over the virtual particles on
+  every such particle but the corner itself (a measurement, not an
+  option).  The results file at b749c1e has the option before the corner
+  fit, the whole stencils only;
 
 and the first two at the defaults (``hourglass_strain = 0``), where the
 corner mode dominates the errors.

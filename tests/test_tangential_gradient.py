@@ -67,10 +67,35 @@ def test_the_fit_is_exact_on_quadratics_where_the_linear_one_is_first_order():
     assert taken == side.size - 6
 
 
+def test_the_corner_fit_is_exact_on_quadratics_with_the_prescribed_data():
+    """At the two particles by each corner of the free side, where the whole
+    stencil is cut and the fixed or loaded side prescribes v_y, the fit over
+    the virtual particles and those prescribed values is exact on a
+    quadratic field sampled at both."""
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, 0.01))
+    sc = sim.scene
+    vy = next(c for c in sim.boundary.closures if c.component == 1)
+    src = np.vstack([sc.virtual.x, sc.real.x[vy.known]])
+
+    def f(p):
+        x, y = p.T
+        return 4.0 * (x - 0.5) * y + y ** 2 + 3 * x ** 2 + 2 * y
+
+    side = sc.sides["right"]
+    for k in (1, 2, side.size - 3, side.size - 2):
+        i = int(side[k])
+        J, weights = bd.corner_fit(sc, i, vy)
+        assert J.max() >= sc.virtual.n  # it uses prescribed data
+        x, y = sc.real.x[i]
+        assert f(src[J]) @ weights == pytest.approx([4.0 * y + 6 * x, 4.0 * (x - 0.5) + 2 * y + 2],
+                                                     abs=1e-9)
+
+
 def test_only_the_free_tangential_velocity_rows_change():
     """The option replaces the tangential velocity's rows on the free side
-    (x = 0.5) and on the symmetry plane (x = 0), three spacings from the
-    corners: 2 x 35 rows of the v_y closure, nothing else."""
+    (x = 0.5) and on the symmetry plane (x = 0), every particle but the two
+    corners (whose v_y the fixed and loaded sides prescribe): 2 x 39 rows
+    of the v_y closure, nothing else."""
     sim, linear = _closures("linear")
     _, quadratic = _closures("quadratic")
     assert [c.component for c in linear] == [c.component for c in quadratic]
@@ -84,9 +109,9 @@ def test_only_the_free_tangential_velocity_rows_change():
                 changed.setdefault(a.component, []).append(int(row))
     assert list(changed) == [1]  # v_y
     x, y = sim.real.x[changed[1]].T
-    assert np.all(np.isclose(x, 0.5) | np.isclose(x, 0.0)) and len(x) == 70
+    assert np.all(np.isclose(x, 0.5) | np.isclose(x, 0.0)) and len(x) == 78
     h = sim.scene.spacing
-    assert y.min() == pytest.approx(3 * h) and y.max() == pytest.approx(1.0 - 3 * h)
+    assert y.min() == pytest.approx(h) and y.max() == pytest.approx(1.0 - h)
 
 
 def test_a_free_component_gets_a_closure_of_its_own():
@@ -122,7 +147,7 @@ def test_the_backends_agree_to_round_off(hypothesis):
 def test_spectral_radius_with_the_quadratic_fit(bset, kappa):
     """13 x 13, cfl 0.9, every set with a side whose tangential velocity is
     free, and the free set on 9 x 9 with the hourglass-strain control.
-    Measured at most 1 + 6.4e-15 without the control and 1 + 7.7e-8 with it (the
+    Measured at most 1 + 6.9e-15 without the control and 1 + 7.7e-8 with it (the
     control's Jordan blocks at 1, tests/test_hourglass_strain.py; the other
     sets with the control, ad hoc: docs/numerics.md)."""
     # the control doubles the unknowns: 9 x 9 keeps its matrix small (three

@@ -223,6 +223,9 @@ def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
 
 #: support of the quadratic tangential fit, in units of the operators' 2h
 TANGENTIAL_REACH = 1.5
+#: the same next to a corner whose other side prescribes the component
+#: (:func:`corner_fit`): 4h, so that the prescribed data closes the stencil
+CORNER_REACH = 2.0
 
 
 def tangential_fit(scene: Scene, i: int, axis: int,
@@ -249,16 +252,43 @@ def tangential_fit(scene: Scene, i: int, axis: int,
     """
     H = TANGENTIAL_REACH * scene.h
     rel = (scene.virtual.x - scene.real.x[i]) / H
-    q = np.linalg.norm(rel, axis=1)
-    J = np.flatnonzero(q < SUPPORT * (1.0 - 1e-12))
+    J = np.flatnonzero(np.linalg.norm(rel, axis=1) < SUPPORT * (1.0 - 1e-12))
     t = 1 - axis
     key = np.round(rel[J] * H / scene.spacing * 1000).astype(np.int64)
     mirrored = key.copy()
     mirrored[:, t] *= -1
     if whole and set(map(tuple, key)) != set(map(tuple, mirrored)):
         return None
+    return _quadratic_fit(scene.real.x[i], scene.virtual.x, scene.virtual.volume, H)
+
+
+def corner_fit(scene: Scene, i: int, closure: Closure) -> tuple[np.ndarray, np.ndarray] | None:
+    """The quadratic fit of :func:`tangential_fit` at a side particle ``i``
+    next to a corner whose other side prescribes the component, where the
+    whole stencil is cut: over the virtual particles *and* the closure's
+    prescribed data (``closure.known``, with a virtual particle's volume, as
+    in :func:`build_closures`) within 4h (:data:`CORNER_REACH`).  Returns
+    ``(J, weights)`` with ``J`` indexing the closure's sources (virtual
+    particles, then its known ones), or None where the fit is singular.
+    Measured (docs/numerics.md, "The free side's tangential derivative"):
+    with 3h and no prescribed data, the rows by the corners lost v_y's
+    far-field rate; with these fits it reaches 1.74."""
+    sources = np.vstack([scene.virtual.x, scene.real.x[closure.known]])
+    volumes = np.concatenate([scene.virtual.volume,
+                              np.full(closure.known.size, scene.virtual.volume[0])])
+    return _quadratic_fit(scene.real.x[i], sources, volumes, CORNER_REACH * scene.h)
+
+
+def _quadratic_fit(x: np.ndarray, sources: np.ndarray, volumes: np.ndarray,
+                   H: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The kernel-weighted least-squares fit of ``1, r, r_a r_b`` (``r = (x_J
+    - x) / H``) over the ``sources`` within ``2H``: ``(J, gradient weights
+    (|J|, 2))``, or None for a moment matrix with condition above 1e10."""
+    rel = (sources - x) / H
+    q = np.linalg.norm(rel, axis=1)
+    J = np.flatnonzero(q < SUPPORT * (1.0 - 1e-12))
     r = rel[J]
-    w = cubic_spline(q[J], H, 2) * scene.virtual.volume[J]
+    w = cubic_spline(q[J], H, 2) * volumes[J]
     basis = np.column_stack([np.ones(J.size), r[:, 0], r[:, 1],
                              r[:, 0] ** 2, r[:, 0] * r[:, 1], r[:, 1] ** 2])
     moments = basis.T @ (w[:, None] * basis)
@@ -275,11 +305,14 @@ def tangential_closures(scene: Scene, velocity, closures: list[Closure],
     symmetry and traction sides), the step-2 gradient of the tangential
     velocity becomes :func:`tangential_fit` where its stencil is whole.
 
-    The velocity's other component, the stresses and every other particle
-    keep their fits.  Where some other side prescribes the tangential
-    component, its :class:`Closure` has a row at every boundary particle and
-    those rows' weights are replaced (a whole stencil reaches no prescribed
-    datum); otherwise a closure with no known data is added.  Both backends
+    Next to a corner whose other side prescribes that component (a fixed or
+    loaded side meeting a free one), the particles whose stencil is cut
+    take :func:`corner_fit` instead, which the prescribed data closes.  The
+    velocity's other component, the stresses and every other particle keep
+    their fits.  Where some other side prescribes the tangential component,
+    its :class:`Closure` has a row at every boundary particle and those
+    rows' weights are replaced; otherwise a closure with no known data is
+    added (and there is no corner fit).  Both backends
     read the closures, so neither needs code of its own for this.  A
     particle where some side prescribes the tangential component (a corner)
     keeps its fit; ``whole`` is :func:`tangential_fit`'s."""
@@ -287,16 +320,20 @@ def tangential_closures(scene: Scene, velocity, closures: list[Closure],
         return closures
     prescribed = {(vc.side, vc.component) for vc in velocity}
     held = {(int(i), vc.component) for vc in velocity for i in vc.indices}
+    by_component = {cl.component: cl for cl in closures}
     fits: dict[int, dict[int, tuple]] = {}
     for side, idx in scene.sides.items():
         axis = int(np.flatnonzero(np.array(NORMALS[side][:2]))[0])
         t = 1 - axis
         if (side, t) in prescribed:
             continue
-        for i in idx:
+        for k, i in enumerate(idx):
             if (int(i), t) in held:
                 continue
             fit = tangential_fit(scene, int(i), axis, whole)
+            end = idx[0] if k < idx.size // 2 else idx[-1]
+            if fit is None and (int(end), t) in held:  # next to a corner that prescribes t
+                fit = corner_fit(scene, int(i), by_component[t])
             if fit is not None:
                 fits.setdefault(t, {})[int(i)] = fit
     out = list(closures)

@@ -239,9 +239,12 @@ class Numerics(_Strict):
         "in the tangential derivative, so that the tangential stress on a free side "
         "converges at first order; 'quadratic', a quadratic-consistent fit over the virtual "
         "particles within 3h where that stencil is whole (three spacings or more from a "
-        "corner), the rest linear. On the elastic half sample against finite elements, with "
-        "hourglass_strain = 0.3, quadratic halves sigma_yy's error at 81 x 161 and lifts its "
-        "rate from 1.41 to 1.86 (docs/numerics.md, \"The free side's tangential derivative\"); "
+        "corner) and, next to a corner whose other side prescribes that velocity, over the "
+        "virtual particles and the prescribed data within 4h. On the elastic half sample "
+        "against finite elements, with hourglass_strain = 0.3, every convergence rate of "
+        "issue 9's acceptance 3 then holds from 41 x 81 to 81 x 161 (sigma_yy 2.18 instead "
+        "of 1.41, v_y far from the corners 1.74 instead of 1.59; docs/numerics.md, \"The free "
+        "side's tangential derivative\"); "
         "2D only, with the boundary closure",
     )
     backend: Literal["compiled", "reference"] = Field(
