@@ -39,8 +39,9 @@ share of sigma_yy's squared error that lies on the free column.
 
     python benchmarks/free_side_gradient.py [--fe-elements 80]
 
-Writes benchmarks/results/free_side_gradient.{json,txt}.  About 3 minutes
-with FE 80 x 160 on the 2-core machine, and 18 with FE 160 x 320.
+Writes benchmarks/results/free_side_gradient.{json,txt}.  About 5 minutes
+with FE 80 x 160 on the 2-core machine, and 25 with FE 160 x 320 (its FE
+took 1,084 s of them at 05:14 on 2026-12-25; the tsph runs about 4 min).
 """
 from __future__ import annotations
 
