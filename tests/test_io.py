@@ -42,6 +42,8 @@ def test_every_example_passes_check(path, capsys):
     ("soil_elastic.toml", ["numerics.hourglass_strain=0.3"],
      "predictor closed (auto), source coupling none (auto), filter 0.1, h_factor 1, "
      "hourglass strain 0.3"),
+    ("soil_elastic.toml", ['numerics.tangential_gradient="quadratic"'],
+     "h_factor 1, tangential gradient quadratic"),
 ])
 def test_check_prints_what_auto_resolves_to(example, sets, expected, capsys):
     overrides = [a for s in sets for a in ("--set", s)]

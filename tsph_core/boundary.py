@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .kernel import SUPPORT, cubic_spline
-from .operators import Operator, build_operator
+from .operators import Operator, SingularFit, build_operator, fit_weights
 from .scene import NORMALS, Scene
 
 TimeFunction = Callable[[float], float]
@@ -291,11 +291,11 @@ def _quadratic_fit(x: np.ndarray, sources: np.ndarray, volumes: np.ndarray,
     w = cubic_spline(q[J], H, 2) * volumes[J]
     basis = np.column_stack([np.ones(J.size), r[:, 0], r[:, 1],
                              r[:, 0] ** 2, r[:, 0] * r[:, 1], r[:, 1] ** 2])
-    moments = basis.T @ (w[:, None] * basis)
-    if np.linalg.cond(moments) > 1e10:
+    try:  # the operators' moving-least-squares solve, one target
+        coeff, _ = fit_weights(np.zeros(J.size, dtype=np.int64), w, basis, 1, max_cond=1e10)
+    except SingularFit:
         return None
-    coeff = np.linalg.solve(moments, (w[:, None] * basis).T)
-    return J, np.ascontiguousarray((coeff[1:3] / H).T)
+    return J, np.ascontiguousarray(coeff[:, 1:3] / H)
 
 
 def tangential_closures(scene: Scene, velocity, closures: list[Closure],
