@@ -5,9 +5,10 @@ C^2-smoothly to 1 m/s by 0.05 s, then held at that speed), 21 x 41, to
 0.6 s, against the FE oracle (tests/fe_oracle.py, 40 x 80 Q9 elements, whose
 nodes include every particle).  For the default filter and the filter off,
 for the closed step-1 predictor (the default) and the seed's, and for the
-hourglass-strain control (``[numerics] hourglass_strain = 0.3``): u_x at
-the first particle above the fixed corner, (0.5, h), tsph / FE, at
-t = 0.1 ... 0.6 s; the largest |tsph / FE - 1| over the first five
+hourglass-strain control (``[numerics] hourglass_strain = 0.3``), alone and
+with ``tangential_gradient = "quadratic"``: u_x at the first particle above
+the fixed corner, (0.5, h), tsph / FE, at t = 0.02, 0.03, 0.05 and 0.1 ...
+0.6 s; the largest |tsph / FE - 1| over the first five
 free-side particles above the fixed corner and below the loaded one; and
 the spurious-mode energy over the strain energy.
 
@@ -31,10 +32,12 @@ import tsph_core as tsph
 from fe_reference import column, fe_boundary, fo, tsph_case
 
 ROOT = Path(__file__).parents[1]
-TIMES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
-#: (predictor, filter_strength, hourglass_strain)
-VARIANTS = [("closed", 0.1, 0.0), ("closed", 0.0, 0.0), ("seed", 0.1, 0.0), ("seed", 0.0, 0.0),
-            ("closed", 0.1, 0.3), ("closed", 0.0, 0.3)]
+TIMES = (0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+#: (predictor, filter_strength, hourglass_strain, tangential_gradient)
+VARIANTS = [("closed", 0.1, 0.0, "linear"), ("closed", 0.0, 0.0, "linear"),
+            ("seed", 0.1, 0.0, "linear"), ("seed", 0.0, 0.0, "linear"),
+            ("closed", 0.1, 0.3, "linear"), ("closed", 0.0, 0.3, "linear"),
+            ("closed", 0.1, 0.3, "quadratic"), ("closed", 0.0, 0.3, "quadratic")]
 
 
 def track(sim, fe, times) -> list[dict]:
@@ -65,14 +68,16 @@ def run(nx: int, fe_elements: int) -> dict:
     out = {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
            "lattice": f"{nx} x {2 * nx - 1}", "fe_elements": fe_elements,
            "fe_wall_s": time.perf_counter() - t0, "times": list(TIMES), "runs": []}
-    for predictor, strength, kappa in VARIANTS:
+    for predictor, strength, kappa, tangential in VARIANTS:
         case = tsph_case("soil_elastic.toml", nx, max(TIMES))
         case.numerics.predictor = predictor
         case.numerics.filter_strength = strength
         case.numerics.hourglass_strain = kappa
+        case.numerics.tangential_gradient = tangential
         rows = track(tsph.Simulation(case), fe, TIMES)
         out["runs"].append({"predictor": predictor, "filter_strength": strength,
-                            "hourglass_strain": kappa, "rows": rows})
+                            "hourglass_strain": kappa, "tangential_gradient": tangential,
+                            "rows": rows})
     return out
 
 
@@ -82,17 +87,18 @@ def table(res: dict) -> str:
              "u_x at (0.5, h), tsph / FE; in brackets the largest |tsph / FE - 1| over the ten "
              "free-side particles next to the two corners; then the spurious-mode energy / "
              "strain energy at 0.6 s",
-             f"{'predictor':>9} {'filter':>6} {'hg_strain':>9} "
+             f"{'predictor':>9} {'filter':>6} {'hg_strain':>9} {'tangential':>10} "
              + " ".join(f"{t:>13g}" for t in res["times"])
              + f" {'spurious':>9}"]
     for r in res["runs"]:
         cells = " ".join(f"{row['ratio_h']:>6.2f} ({row['worst_of_ten']:>4.2f})"
                          for row in r["rows"])
         lines.append(f"{r['predictor']:>9} {r['filter_strength']:>6g} "
-                     f"{r.get('hourglass_strain', 0.0):>9g} {cells} "
+                     f"{r.get('hourglass_strain', 0.0):>9g} "
+                     f"{r.get('tangential_gradient', 'linear'):>10} {cells} "
                      f"{r['rows'][-1]['spurious_to_strain']:>9.3g}")
     fe_mm = " ".join(f"{row['ux_h_fe_mm']:>13.3g}" for row in res["runs"][0]["rows"])
-    lines.append(f"{'FE u_x(0.5, h) [mm]':>16} {fe_mm}")
+    lines.append(f"{'FE u_x(0.5, h) [mm]':>27} {fe_mm}")
     return "\n".join(lines)
 
 
