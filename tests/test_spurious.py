@@ -107,6 +107,25 @@ def test_run_summary_warns_above_one_percent(capsys):
     # and it says where: on the free side x = 1, or the virtual column next to it
     at = float(err.split("spacings of x = (")[1].split(",")[0])
     assert at >= 1.0 - 0.5 / (N - 1) - 1e-3  # printed to four digits
+    assert "bands too narrow" not in err  # elastic: no caveat about yielding
+
+
+def test_the_warning_says_what_the_measure_counts_where_the_soil_yields(capsys):
+    """With a viscoplastic model the warning adds that the measure also counts
+    the bands' lattice-scale content, which the FE solution has too
+    (benchmarks/spurious_fe.py)."""
+    from pathlib import Path
+
+    case = tsph.load_case(Path(__file__).parents[1] / "examples" / "soil_half.toml")
+    sim = tsph.Simulation(case)
+    x, y = sim.real.x.T
+    sim.real.stress[:] = np.column_stack([0 * x, -1e4 * (1 + y), 0 * x])
+    zig = np.where(np.isclose(x, x.max()), 1e-4 * (-1.0) ** np.rint(y / sim.scene.spacing), 0.0)
+    _set_displacement(sim, zig, 0 * x, 0 * x, 0 * x, 0 * x)
+    cli._warn_spurious(sim)
+    err = capsys.readouterr().err
+    assert "spurious-mode energy" in err and "bands too narrow" in err
+    assert "benchmarks/spurious_fe.py" in err
 
 
 @pytest.mark.parametrize("backend", ["compiled", "reference"])

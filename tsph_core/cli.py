@@ -225,9 +225,10 @@ def _warn_spurious(sim) -> None:
     """Warn (on stderr, whatever --quiet says) when the energy in the patterns
     the virtual particles cannot see exceeds 1 % of the strain energy, say
     how much of it is in the velocity and stress patterns and how much in
-    the hourglass strain (which the elastic stiffness overstates where the
-    material has yielded: benchmarks/spurious_split.py), and where most of
-    it sits."""
+    the hourglass strain, and where most of it sits.  With a source, it says
+    that in yielding material the measure also counts the bands' own
+    lattice-scale content, as it does for the FE solution
+    (benchmarks/spurious_fe.py)."""
     strain = sim.strain_energy()
     real, virtual = sim.spurious_parts()
     spurious = real + virtual
@@ -238,16 +239,19 @@ def _warn_spurious(sim) -> None:
 
         at, near = sim.spurious_peak()
         where = ", ".join(f"{c:.4g}" for c in at)
-        overstated = (" (which overstates it where the material has yielded)"
-                      if sim.model.has_source else "")
+        plastic = ("; where the material yields, the measure also counts bands too "
+                   "narrow for the lattice, and a finite-element solution of soil_half "
+                   "sampled at its particles is far above this threshold too "
+                   "(benchmarks/spurious_fe.py)" if sim.model.has_source else "")
         print(f"tsph: warning: spurious-mode energy (checkerboard and odd-even lattice "
               f"patterns) is {size(spurious)} the strain energy at the end, above "
               f"{100 * SPURIOUS_WARNING:g} %: the real particles' velocity and stress "
               f"patterns hold {size(real)} the strain energy, and the hourglass strain at "
               f"the virtual particles {size(virtual)} it, weighed with the elastic "
-              f"stiffness{overstated}; {100 * near:.0f} % of the whole lies within "
-              f"three spacings of x = ({where}) m, where the fields are not to be trusted "
-              f"(history/spurious_energy; docs/numerics.md)", file=sys.stderr)
+              f"stiffness; {100 * near:.0f} % of the whole lies within three spacings of "
+              f"x = ({where}) m, where the fields are least to be trusted{plastic} "
+              f"(history/spurious_energy; docs/numerics.md, \"Spurious-mode energy\")",
+              file=sys.stderr)
 
 
 def _warn_balance(sim) -> None:
