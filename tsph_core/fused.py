@@ -553,21 +553,7 @@ def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, t
     ``N_vr r``.  Engineering strains.  Two parallel loops."""
     nr, ns = strain.shape
     nv = rv_ptr.size - 1
-    for i in prange(nr):  # in scalars, one pass over the row (as _interpolate_into)
-        a0 = a1 = a2 = a3 = 0.0
-        for k in range(vr_ptr[i], vr_ptr[i + 1]):
-            w = vr_w[k]
-            r = vr_idx[k]
-            a0 += w * rate_v[r, 0]
-            a1 += w * rate_v[r, 1]
-            a2 += w * rate_v[r, 2]
-            if ns == 4:
-                a3 += w * rate_v[r, 3]
-        lost[i, 0] = a0
-        lost[i, 1] = a1
-        lost[i, 2] = a2
-        if ns == 4:
-            lost[i, 3] = a3
+    _interpolate_into(vr_ptr, vr_idx, vr_w, rate_v, lost)
     gated = yielding.size > 0
     for j in prange(nv):
         e0 = e1 = e2 = e3 = 0.0
@@ -605,25 +591,12 @@ def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, t
 def cell_correction(m_ptr, m_idx, m_w, eps, u, dim, out):
     """``out = eps M sigma``, ``sigma = u[:, dim:]``: the cell filter's
     correction of the stress (:func:`tsph_core.hourglass.cell_filter`), for
-    :func:`finish`.  2D: three stress components (plane stress) or four
-    (plane strain), summed in scalars in one pass over each row, each in
-    the row's order (as :func:`_interpolate_into`)."""
+    :func:`finish`: the sums of :func:`_interpolate_into`, then the factor."""
     ns = out.shape[1]
-    for i in prange(m_ptr.size - 1):
-        a0 = a1 = a2 = a3 = 0.0
-        for k in range(m_ptr[i], m_ptr[i + 1]):
-            w = m_w[k]
-            r = m_idx[k]
-            a0 += w * u[r, dim]
-            a1 += w * u[r, dim + 1]
-            a2 += w * u[r, dim + 2]
-            if ns == 4:
-                a3 += w * u[r, dim + 3]
-        out[i, 0] = eps * a0
-        out[i, 1] = eps * a1
-        out[i, 2] = eps * a2
-        if ns == 4:
-            out[i, 3] = eps * a3
+    _interpolate_into(m_ptr, m_idx, m_w, u[:, dim:], out)
+    for i in prange(out.shape[0]):
+        for c in range(ns):
+            out[i, c] *= eps
 
 
 #: magnitudes below this are set to zero at the end of each step
@@ -840,7 +813,8 @@ def _interpolate_into(ptr, idx, weights, f, out):
     """out_i = sum_J N_iJ f_J over the CSR neighbours (operators.csr_interpolate, in place).
 
     For the common widths (2: a 1D velocity and stress, or two state
-    variables; 5: plane stress; 6: plane strain) the sums are kept in
+    variables; 3 and 4: a 2D stress or strain; 5: plane stress; 6: plane
+    strain) the sums are kept in
     scalars over the neighbours.  Accumulating in ``out`` stores and reloads
     every component at every neighbour, a chain through memory: one round
     trip of the filter at 3,321 particles, one thread, went from 78 to 47 ns
@@ -870,6 +844,24 @@ def _interpolate_into(ptr, idx, weights, f, out):
             out[i, 4] = a4
             if nc == 6:
                 out[i, 5] = a5
+        elif nc == 3 or nc == 4:
+            # its own branch: one branch for 3 to 6 columns, with the
+            # optional sums behind tests, took 69 instead of 59-62 us for
+            # the five columns of soil_full's N_rv (2026-12-25, ad hoc)
+            a0 = a1 = a2 = a3 = 0.0
+            for k in range(lo, hi):
+                w = weights[k]
+                r = idx[k]
+                a0 += w * f[r, 0]
+                a1 += w * f[r, 1]
+                a2 += w * f[r, 2]
+                if nc == 4:
+                    a3 += w * f[r, 3]
+            out[i, 0] = a0
+            out[i, 1] = a1
+            out[i, 2] = a2
+            if nc == 4:
+                out[i, 3] = a3
         elif nc == 2:
             a0 = a1 = 0.0
             for k in range(lo, hi):
