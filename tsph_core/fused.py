@@ -446,23 +446,6 @@ def advance(D, inv_rho, dt, g2, velocity, stress, u, strain_rate):
 
 
 @numba.njit(parallel=True, cache=True)
-def _fourth_order(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, eps, u, a, b, d):
-    """``d = eps (P d0 - d0)``, ``d0 = P u - u``, ``P = N_vr N_rv``: the
-    fourth-order filter's correction of ``u`` (:func:`finish`), column by
-    column, through the buffers ``a`` (virtual) and ``b`` (real)."""
-    nr, nc = u.shape
-    _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
-    for i in prange(nr):
-        for c in range(nc):
-            d[i, c] = b[i, c] - u[i, c]
-    _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, d, a, b)
-    for i in prange(nr):
-        # d becomes the correction eps (P d - d), computed once per entry
-        for c in range(nc):
-            d[i, c] = eps * (b[i, c] - d[i, c])
-
-
-@numba.njit(parallel=True, cache=True)
 def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot, im_sign,
            f_end, dt, eps, velocity, stress, displacement, strain, strain_rate, u, a, b, d,
            volume, rho, C, channels, per, cell):
@@ -492,18 +475,18 @@ def finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, im_part, im_col, im_slot,
     ns = stress.shape[1]
     nc = dim + ns
     if eps != 0.0:
-        if cell.shape[0]:
-            # the cell filter replaces the stress part: the round trips
-            # filter the velocity columns only (each column's sums are its
-            # own, so the velocity is the same to the last bit)
-            _fourth_order(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, eps, u[:, :dim],
-                          a[:, :dim], b[:, :dim], d[:, :dim])
-            for i in prange(nr):
+        _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, u, a, b)
+        for i in prange(nr):
+            for c in range(nc):
+                d[i, c] = b[i, c] - u[i, c]
+        _roundtrip(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, d, a, b)
+        for i in prange(nr):
+            # d becomes the correction eps (P d - d), computed once per entry
+            for c in range(nc):
+                d[i, c] = eps * (b[i, c] - d[i, c])
+            if cell.shape[0]:
                 for c in range(ns):
                     d[i, dim + c] = cell[i, c]
-        else:
-            _fourth_order(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, eps, u, a, b, d)
-        for i in prange(nr):
             e = 0.0
             for c in range(dim):
                 e += rho * d[i, c] * (u[i, c] - 0.5 * d[i, c])
@@ -553,7 +536,21 @@ def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, t
     ``N_vr r``.  Engineering strains.  Two parallel loops."""
     nr, ns = strain.shape
     nv = rv_ptr.size - 1
-    _interpolate_into(vr_ptr, vr_idx, vr_w, rate_v, lost)
+    for i in prange(nr):  # N_vr r in scalars, one pass over the row (as cell_correction)
+        a0 = a1 = a2 = a3 = 0.0
+        for k in range(vr_ptr[i], vr_ptr[i + 1]):
+            w = vr_w[k]
+            r = vr_idx[k]
+            a0 += w * rate_v[r, 0]
+            a1 += w * rate_v[r, 1]
+            a2 += w * rate_v[r, 2]
+            if ns == 4:
+                a3 += w * rate_v[r, 3]
+        lost[i, 0] = a0
+        lost[i, 1] = a1
+        lost[i, 2] = a2
+        if ns == 4:
+            lost[i, 3] = a3
     gated = yielding.size > 0
     for j in prange(nv):
         e0 = e1 = e2 = e3 = 0.0
@@ -591,12 +588,27 @@ def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, t
 def cell_correction(m_ptr, m_idx, m_w, eps, u, dim, out):
     """``out = eps M sigma``, ``sigma = u[:, dim:]``: the cell filter's
     correction of the stress (:func:`tsph_core.hourglass.cell_filter`), for
-    :func:`finish`: the sums of :func:`_interpolate_into`, then the factor."""
+    :func:`finish`.  2D: three stress components (plane stress) or four
+    (plane strain), summed in scalars in one pass over each row, in the
+    row's order.  (:func:`_interpolate_into` does the same sums, but a
+    branch there for three and four columns added 0.4 s to its compilation
+    on every run, control or not.)"""
     ns = out.shape[1]
-    _interpolate_into(m_ptr, m_idx, m_w, u[:, dim:], out)
-    for i in prange(out.shape[0]):
-        for c in range(ns):
-            out[i, c] *= eps
+    for i in prange(m_ptr.size - 1):
+        a0 = a1 = a2 = a3 = 0.0
+        for k in range(m_ptr[i], m_ptr[i + 1]):
+            w = m_w[k]
+            r = m_idx[k]
+            a0 += w * u[r, dim]
+            a1 += w * u[r, dim + 1]
+            a2 += w * u[r, dim + 2]
+            if ns == 4:
+                a3 += w * u[r, dim + 3]
+        out[i, 0] = eps * a0
+        out[i, 1] = eps * a1
+        out[i, 2] = eps * a2
+        if ns == 4:
+            out[i, 3] = eps * a3
 
 
 #: magnitudes below this are set to zero at the end of each step
@@ -813,8 +825,7 @@ def _interpolate_into(ptr, idx, weights, f, out):
     """out_i = sum_J N_iJ f_J over the CSR neighbours (operators.csr_interpolate, in place).
 
     For the common widths (2: a 1D velocity and stress, or two state
-    variables; 3 and 4: a 2D stress or strain; 5: plane stress; 6: plane
-    strain) the sums are kept in
+    variables; 5: plane stress; 6: plane strain) the sums are kept in
     scalars over the neighbours.  Accumulating in ``out`` stores and reloads
     every component at every neighbour, a chain through memory: one round
     trip of the filter at 3,321 particles, one thread, went from 78 to 47 ns
@@ -844,24 +855,6 @@ def _interpolate_into(ptr, idx, weights, f, out):
             out[i, 4] = a4
             if nc == 6:
                 out[i, 5] = a5
-        elif nc == 3 or nc == 4:
-            # its own branch: one branch for 3 to 6 columns, with the
-            # optional sums behind tests, took 69 instead of 59-62 us for
-            # the five columns of soil_full's N_rv (2026-12-25, ad hoc)
-            a0 = a1 = a2 = a3 = 0.0
-            for k in range(lo, hi):
-                w = weights[k]
-                r = idx[k]
-                a0 += w * f[r, 0]
-                a1 += w * f[r, 1]
-                a2 += w * f[r, 2]
-                if nc == 4:
-                    a3 += w * f[r, 3]
-            out[i, 0] = a0
-            out[i, 1] = a1
-            out[i, 2] = a2
-            if nc == 4:
-                out[i, 3] = a3
         elif nc == 2:
             a0 = a1 = 0.0
             for k in range(lo, hi):
@@ -1016,7 +1009,6 @@ SERIAL_BELOW = 3000
 
 #: the elastic phases and the compiled functions that call them
 _CHAIN = ("_interpolate_into", "half_step", "predict", "gradients", "advance", "_roundtrip",
-          "_fourth_order",
           "finish", "elastic_step", "spurious", "strain_control", "cell_correction")
 _SERIAL: dict = {}
 
