@@ -31,7 +31,7 @@ from pathlib import Path
 import numba
 
 import tsph_core as tsph
-from tsph_core import fused
+from tsph_core import fused, hourglass
 
 sys.path.insert(0, str(Path(__file__).parent))
 from setups import Report  # noqa: E402
@@ -80,12 +80,12 @@ def phases() -> dict:
             rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, sim.elastic, 0.3, tau,
             sim.displacement, sim.strain, rate_v, ig._yielding, ig._lost, uh)),
         "cell_correction": per_call_ms(lambda: fused.cell_correction(
-            *ig._cell, 0.01, u, sim.scene.dim, ig._cell_out)),
+            *ig._cell, 0.01, u, sim.scene.dim, *ig._cell_scratch, ig._cell_out)),
         "yield_gate": per_call_ms(lambda: ig._active(r.stress, r.state)),
         "half_step": per_call_ms(lambda: fused.half_step(
             rv_ptr, rv_idx, rv_w, rv_g, sim.elastic, 1.0 / sim.density, sim.dt, r.velocity,
             r.stress, uh, sv, rate_v)),
-        "cell_filter_entries_per_row": ig._cell[1].size / (ig._cell[0].size - 1),
+        "cell_filter_entries_per_row": hourglass.cell_filter(sim.scene).nnz / sim.real.n,
     }
 
 

@@ -48,7 +48,7 @@ def test_the_filter_channel_is_the_energy_the_filter_removes(control):
     cell = ig._cell_out
     if control:
         correction[:, dim:] = eps * (hourglass.cell_filter(sc) @ u[:, dim:])
-        fused.cell_correction(*ig._cell, eps, u, dim, cell)
+        fused.cell_correction(*ig._cell, eps, u, dim, *ig._cell_scratch, cell)
     filtered = u - correction
     removed = _stored(sim, u[:, :dim], u[:, dim:]) - _stored(sim, filtered[:, :dim],
                                                               filtered[:, dim:])

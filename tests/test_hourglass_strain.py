@@ -67,8 +67,30 @@ def test_the_cell_filter_refuses_a_scene_that_is_not_a_lattice_of_cells():
     jittered = sc.real.x.copy()
     jittered[7] += 0.1 * sc.spacing
     bad = dataclasses.replace(sc, real=dataclasses.replace(sc.real, x=jittered))
-    with pytest.raises(ValueError, match="square lattice"):
-        hourglass.cell_filter(bad)
+    for build in (hourglass.cell_filter, hourglass.cell_topology):
+        with pytest.raises(ValueError, match="square lattice"):
+            build(bad)
+    # a virtual particle missing one of its four real corners
+    sc = _lattice(5, 5)
+    holed = dataclasses.replace(sc, real=dataclasses.replace(sc.real, x=sc.real.x[1:]))
+    for build in (hourglass.cell_filter, hourglass.cell_topology):
+        with pytest.raises(ValueError, match="virtual particle 0 .* not the centre"):
+            build(holed)
+
+
+@pytest.mark.parametrize("nx, ny, ns", [(9, 13, 3), (21, 41, 4), (3, 3, 3), (3, 7, 4)])
+def test_the_compiled_cell_filter_is_the_matrix(nx, ny, ns):
+    """:func:`tsph_core.fused.cell_correction`, without a matrix, against
+    ``eps M sigma`` with :func:`tsph_core.hourglass.cell_filter`'s matrix,
+    on random fields (four cells, a strip two cells wide, and larger)."""
+    sc = _lattice(nx, ny)
+    rng = np.random.default_rng(nx + ny + ns)
+    u = rng.normal(size=(sc.real.n, 2 + ns))
+    want = 0.3 * (hourglass.cell_filter(sc) @ u[:, 2:])
+    out = np.zeros((sc.real.n, ns))
+    g, h = np.zeros((sc.virtual.n, ns)), np.zeros((sc.virtual.n, ns))
+    fused.cell_correction(*hourglass.cell_topology(sc), 0.3, u, 2, g, h, out)
+    assert np.abs(out - want).max() <= 1e-14 * np.abs(want).max()
 
 
 @pytest.mark.parametrize("ns", [3, 4])

@@ -585,30 +585,57 @@ def strain_control(rv_ptr, rv_idx, rv_w, rv_g, vr_ptr, vr_idx, vr_w, D, kappa, t
 
 
 @numba.njit(parallel=True, cache=True)
-def cell_correction(m_ptr, m_idx, m_w, eps, u, dim, out):
+def cell_correction(corners, neighbours, cells, eps, u, dim, g, h, out):
     """``out = eps M sigma``, ``sigma = u[:, dim:]``: the cell filter's
-    correction of the stress (:func:`tsph_core.hourglass.cell_filter`), for
-    :func:`finish`.  2D: three stress components (plane stress) or four
-    (plane strain), summed in scalars in one pass over each row, in the
-    row's order.  (:func:`_interpolate_into` does the same sums, but a
-    branch there for three and four columns added 0.4 s to its compilation
-    on every run, control or not.)"""
-    ns = out.shape[1]
-    for i in prange(m_ptr.size - 1):
-        a0 = a1 = a2 = a3 = 0.0
-        for k in range(m_ptr[i], m_ptr[i + 1]):
-            w = m_w[k]
-            r = m_idx[k]
-            a0 += w * u[r, dim]
-            a1 += w * u[r, dim + 1]
-            a2 += w * u[r, dim + 2]
-            if ns == 4:
-                a3 += w * u[r, dim + 3]
-        out[i, 0] = eps * a0
-        out[i, 1] = eps * a1
-        out[i, 2] = eps * a2
-        if ns == 4:
-            out[i, 3] = eps * a3
+    correction of the stress (:func:`tsph_core.hourglass.cell_filter` gives
+    ``M`` and its formula), for :func:`finish`, without the matrix: from the
+    lattice's cells (:func:`tsph_core.hourglass.cell_topology`),
+
+        g_c = 1/4 sum_k s_k sigma_corners[c, k]      (the Q4 hourglass coefficient)
+        g <- [1/2 (I - A)]^2 g                       (A: the mean over the edge neighbours)
+        out_r = eps / n_r sum_k s_k g_cells[r, k]    (n_r: the cells at r)
+
+    with ``s = (1, -1, -1, 1)``.  ``g`` and ``h`` are scratch of shape
+    (n_virtual, ns).  2D: three stress components (plane stress) or four
+    (plane strain).  Four parallel loops, each writing only its own rows, so
+    the result does not depend on the thread count."""
+    nv = corners.shape[0]
+    nr, ns = out.shape
+    for c in prange(nv):
+        k0, k1, k2, k3 = corners[c, 0], corners[c, 1], corners[c, 2], corners[c, 3]
+        for a in range(ns):
+            g[c, a] = 0.25 * ((u[k0, dim + a] - u[k1, dim + a])
+                              + (u[k3, dim + a] - u[k2, dim + a]))
+    for sweep in range(2):  # [1/2 (I - A)]^2: g -> h -> g
+        src, dst = (g, h) if sweep == 0 else (h, g)
+        for c in prange(nv):
+            n = 0
+            for k in range(4):
+                if neighbours[c, k] >= 0:
+                    n += 1
+            w = 0.5 / n
+            for a in range(ns):
+                acc = 0.0
+                for k in range(4):
+                    q = neighbours[c, k]
+                    if q >= 0:
+                        acc += src[q, a]
+                dst[c, a] = 0.5 * src[c, a] - w * acc
+    for r in prange(nr):
+        c0, c1, c2, c3 = cells[r, 0], cells[r, 1], cells[r, 2], cells[r, 3]
+        n = (c0 >= 0) + (c1 >= 0) + (c2 >= 0) + (c3 >= 0)
+        w = eps / n
+        for a in range(ns):
+            acc = 0.0
+            if c0 >= 0:
+                acc += g[c0, a]
+            if c1 >= 0:
+                acc -= g[c1, a]
+            if c2 >= 0:
+                acc -= g[c2, a]
+            if c3 >= 0:
+                acc += g[c3, a]
+            out[r, a] = w * acc
 
 
 #: magnitudes below this are set to zero at the end of each step
@@ -1123,16 +1150,16 @@ class CompiledIntegrator:
                            if self.numerics.free_side == "follow" else None)
         self._spurious_bufs = None
         #: the hourglass-strain control (tsph_core/hourglass.py): the cell
-        #: filter's CSR arrays, ``tau - dt/2 = beta d / c``, and buffers;
+        #: filter's lattice, ``tau - dt/2 = beta d / c``, and buffers;
         #: ``_cell_out`` is empty with the control off (:func:`finish`)
         self._strain_kappa = float(self.numerics.hourglass_strain)
         self._cell_out = np.zeros((nr if self._strain_kappa else 0, ns))
         if self._strain_kappa:
             from . import hourglass
 
-            m = hourglass.cell_filter(scene)
-            self._cell = (m.indptr.astype(np.int64), m.indices.astype(np.int64),
-                          np.ascontiguousarray(m.data, dtype=float))
+            #: the cell filter's lattice (:func:`cell_correction`) and its scratch
+            self._cell = hourglass.cell_topology(scene)
+            self._cell_scratch = (np.zeros((nv, ns)), np.zeros((nv, ns)))
             self._strain_lag = (hourglass.STRAIN_VISCOSITY * scene.spacing
                                 / float(np.sqrt(elastic[0, 0] / density)))
             self._lost = np.zeros((nr, ns))
@@ -1345,7 +1372,8 @@ class CompiledIntegrator:
             self._real_source(dt, stress, state)
         eps = self.numerics.filter_eps
         if self._strain_kappa and eps:
-            ph.cell_correction(*self._cell, eps, u, self.dim, self._cell_out)
+            ph.cell_correction(*self._cell, eps, u, self.dim, *self._cell_scratch,
+                               self._cell_out)
         ph.finish(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_w, *self._impose,
                   self._slots_end.values(t + dt), dt, eps, velocity, stress, displacement,
                   strain, self.strain_rate, u, a, b, d, self.scene.real.volume, self.density,

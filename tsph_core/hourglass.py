@@ -304,6 +304,53 @@ def cell_filter(scene) -> sp.csr_matrix:
     return m
 
 
+#: the signs ``s_ck`` of :func:`cell_filter` at a cell's corners, in the
+#: order of :func:`cell_topology`'s columns: (0, 0), (1, 0), (0, 1), (1, 1)
+CORNER_SIGNS = (1.0, -1.0, -1.0, 1.0)
+
+
+def cell_topology(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cell filter of :func:`cell_filter` without its matrix, for the
+    compiled backend (:func:`tsph_core.fused.cell_correction`): ``(corners,
+    neighbours, cells)``, int64 arrays with -1 for none.  ``corners[c, k]``
+    is the real particle at corner k of cell c (the order of
+    :data:`CORNER_SIGNS`); ``neighbours[c]`` the edge neighbours of cell c
+    at (i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1); ``cells[r, k]`` the
+    cell whose corner k is the real particle r.  int32: about 48 bytes a
+    particle, against about 580 for the matrix (36 entries a row), and built
+    without a Python loop over the cells.  Raises ``ValueError`` as
+    :func:`cell_filter` does."""
+    x, xv, d = scene.real.x, scene.virtual.x, scene.spacing
+    if x.shape[1] != 2:
+        raise ValueError("the hourglass-strain control is for 2D lattices")
+    lo = x.min(axis=0)
+    ij = np.rint((x - lo) / d).astype(np.int64)
+    cij = np.rint((xv - lo) / d - 0.5).astype(np.int64)
+    if (not np.allclose(x, lo + ij * d, atol=1e-9 * d)
+            or not np.allclose(xv, lo + (cij + 0.5) * d, atol=1e-9 * d) or cij.min() < 0):
+        raise ValueError("the hourglass-strain control needs a square lattice with a virtual "
+                         "particle at each cell centre")
+    shape = ij.max(axis=0) + 2
+    real_at = np.full(shape, -1, dtype=np.int64)
+    real_at[ij[:, 0], ij[:, 1]] = np.arange(len(x))
+    corners = np.stack([real_at[cij[:, 0] + di, cij[:, 1] + dj]
+                        for di, dj in ((0, 0), (1, 0), (0, 1), (1, 1))], axis=1)
+    missing = np.flatnonzero((corners < 0).any(axis=1))
+    if missing.size:
+        c = int(missing[0])
+        raise ValueError(f"the hourglass-strain control: virtual particle {c} "
+                         f"(x = {xv[c].tolist()}) is not the centre of four real ones")
+    cell_at = np.full(shape + 1, -1, dtype=np.int64)
+    cell_at[cij[:, 0] + 1, cij[:, 1] + 1] = np.arange(len(xv))  # offset: i - 1 >= 0
+    i, j = cij[:, 0] + 1, cij[:, 1] + 1
+    neighbours = np.stack([cell_at[i + 1, j], cell_at[i - 1, j], cell_at[i, j + 1],
+                           cell_at[i, j - 1]], axis=1)
+    cells = np.full((len(x), 4), -1, dtype=np.int64)
+    for k in range(4):
+        cells[corners[:, k], k] = np.arange(len(xv))
+    return tuple(a.astype(np.int32) for a in (corners, neighbours, cells))
+
+
 def strain_stress(kappa: float, elastic: np.ndarray, strain: np.ndarray, rate: np.ndarray,
                   rate_lost: np.ndarray, tau: float, gate: np.ndarray | None) -> np.ndarray:
     r"""The hourglass-strain control's stress at the virtual particles,
