@@ -244,6 +244,7 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
 def _simulation(case, kappa, filter_on, beta=0.0, gate=False):
     data = case.model_dump(by_alias=True)
     data["numerics"]["backend"] = "reference"
+    data["numerics"]["hourglass_strain"] = 0.0  # the subclass installs the variant
     if filter_on is None:
         data["numerics"]["filter_strength"] = 0.0
     return HourglassStrainIntegrator.install(tsph.Simulation(tsph.Case.model_validate(data)),

@@ -98,12 +98,13 @@ def bar_pulse(n: int, cfl: float = 0.5, power: int = 2) -> float:
 
 
 def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5, hypothesis: str = "plane_stress",
-               power: int = 2):
+               power: int = 2, **numerics):
     """Tall strip, symmetry planes left and right, pulse in v_y through the bottom.
 
     The front runs at the P-wave speed of the hypothesis: sqrt(E / (rho (1 -
     nu^2))) in plane stress, sqrt((lambda + 2 mu) / rho) in plane strain.
-    ``power`` as in :func:`bar_pulse`.  Returns (L2 error of v_y, simulation)."""
+    ``power`` as in :func:`bar_pulse`; ``numerics``: ``[numerics]`` keys.
+    Returns (L2 error of v_y, simulation)."""
     from tsph_core.model import wave_speed
 
     c = wave_speed(E, NU, RHO, 2, hypothesis)
@@ -123,6 +124,7 @@ def plane_wave(ny: int, nx: int = 5, cfl: float = 0.5, hypothesis: str = "plane_
             {"side": "bottom", "velocity": {"x": 0.0, "y": load}},
             {"side": "top", "velocity": {"x": 0.0, "y": 0.0}},
         ],
+        numerics=numerics,
     )
     sim = tsph.Simulation(case)
     sim.advance()

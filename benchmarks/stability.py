@@ -44,7 +44,8 @@ def main():
             for b in BOUNDARY_SETS:
                 case = elastic_case(dim, boundary_set(b, dim), cfl=cfl, force=True,
                                     h_factor=a.h_factor, filter_strength=a.filter,
-                                    boundary_closure=not a.no_closure)
+                                    boundary_closure=not a.no_closure,
+                                    hourglass_strain=0.0)  # the scheme, as recorded
                 radii[b] = spectral_radius(step_matrix(tsph.Simulation(case))) - 1
             rows.append({"dim": dim, "cfl": cfl, "h_factor": a.h_factor,
                          "filter_strength": a.filter, "boundary_closure": not a.no_closure,

@@ -79,8 +79,10 @@ SMALL, LARGE = dict(n=13, n_bar=21), dict(n=21, n_bar=81)
 def make_sim(dim, bset, cfl, h_factor, size):
     """A Simulation at exactly Courant number ``cfl`` and ``h_factor``."""
     # the map looks past the accepted ranges it sets: force
+    # the scheme's map, without the hourglass-strain control that "auto"
+    # runs on elastic lattices (its own limits: docs/stability.md)
     case = elastic_case(dim, boundary_set(bset, dim), cfl=cfl, h_factor=h_factor, threads=1,
-                        force=True, **size)
+                        force=True, hourglass_strain=0.0, **size)
     # Simulation rounds dt down so that time.end is a whole number of steps;
     # set time.end to one so that the Courant number is the one asked for.
     probe = tsph.Simulation(case)

@@ -106,9 +106,13 @@ def test_the_constraint_channel_is_the_kinetic_energy_the_constraints_add():
 
 @pytest.mark.parametrize("example, overrides", [
     ("soil_elastic.toml", []),
+    ("soil_elastic.toml", ["numerics.hourglass_strain=0"]),
     ("soil_half.toml", ["numerics.source_coupling=split"]),
 ])
 def test_the_backends_agree_on_the_channels(example, overrides):
+    """The elastic sample at the defaults runs the hourglass-strain control,
+    whose cell filter leaves smooth fields alone: its filter channel is
+    1.5e-4 of the external work at 0.03 s (1.9e-3 without the control)."""
     runs = []
     for backend in ("compiled", "reference"):
         sim = tsph.Simulation(_case(example, f"numerics.backend={backend}",
@@ -116,7 +120,8 @@ def test_the_backends_agree_on_the_channels(example, overrides):
         sim.step(sim.n_steps)
         runs.append(sim)
     compiled, reference = runs
-    assert compiled.filter_dissipation > 1e-3 * compiled.external_work
+    floor = 5e-5 if compiled.hourglass_strain else 1e-3
+    assert compiled.filter_dissipation > floor * compiled.external_work
     # identical elastic steps; the split relaxations differ by their tolerance
     tol = 1e-9 if example == "soil_elastic.toml" else 2e-2
     assert compiled.filter_dissipation == pytest.approx(reference.filter_dissipation, rel=tol)

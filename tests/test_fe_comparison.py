@@ -27,7 +27,12 @@ pytestmark = pytest.mark.xdist_group("fe_comparison")
 
 @pytest.fixture(scope="module")
 def pair():
-    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, T))
+    """tsph without the hourglass-strain control (the scheme the tests below
+    compare the controls and options with; the defaults run the control,
+    test_the_hourglass_strain_control_holds_the_free_column), and FE."""
+    case = tsph_case("soil_elastic.toml", 21, T)
+    case.numerics.hourglass_strain = 0.0
+    sim = tsph.Simulation(case)
     sim.advance()
     # FE: 20 x 40 Q9 elements, whose 41 x 81 nodes include every particle
     fe = fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=(T,), **MAT)
@@ -84,6 +89,7 @@ def test_the_closed_predictor_is_closer_to_fe_than_the_seeds(pair):
     assert sim.predictor == "closed"
     case = tsph_case("soil_elastic.toml", 21, T)
     case.numerics.predictor = "seed"
+    case.numerics.hourglass_strain = 0.0
     seed = tsph.Simulation(case)
     seed.advance()
     pts = sim.real.x
@@ -134,7 +140,8 @@ def test_the_hourglass_control_removes_the_zig_zag(pair):
 
 
 def test_the_hourglass_strain_control_holds_the_free_column(pair):
-    """With ``[numerics] hourglass_strain = 0.3`` (tsph_core/hourglass.py) the
+    """At the defaults, ``[numerics] hourglass_strain = "auto"``, which is the
+    control at 0.3 for this linear elastic case (tsph_core/hourglass.py), the
     first five particles above the fixed corner and below the loaded one
     are within 25 % of FE (issue 9 acceptance 1 at this lattice), the
     whole field is closer to FE and the spurious-mode energy is below 0.1 %
@@ -145,9 +152,8 @@ def test_the_hourglass_strain_control_holds_the_free_column(pair):
     corners 0.0053 (0.0084); spurious energy 1.2e-4 of U (0.082); balance
     1.0021 (docs/numerics.md: the excess is not the control's own work)."""
     sim0, fe = pair
-    case = tsph_case("soil_elastic.toml", 21, T)
-    case.numerics.hourglass_strain = 0.3
-    sim = tsph.Simulation(case)
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 21, T))
+    assert sim.hourglass_strain == 0.3 and sim0.hourglass_strain == 0.0
     sim.advance()
     pts = sim.real.x
     assert np.allclose(sim0.real.x, pts)

@@ -184,7 +184,8 @@ def test_the_backends_agree_to_round_off_with_the_control(example, end, edits):
     assert b.filter_dissipation == pytest.approx(a.filter_dissipation, rel=1e-10)
     # and the control does change the run: not a no-op on either backend
     case = tsph.load_case(f"examples/{example}", overrides=[
-        "geometry.nx=11", "geometry.ny=21", f"time.end={end}", *edits])
+        "geometry.nx=11", "geometry.ny=21", f"time.end={end}", "numerics.hourglass_strain=0",
+        *edits])
     off = tsph.Simulation(case)
     off.advance()
     assert np.abs(off.displacement - b.displacement).max() > 1e-3 * np.abs(b.displacement).max()
@@ -218,6 +219,48 @@ def test_an_injected_boundary_odd_even_pattern_is_held_and_damped():
     assert free[late].min() > 0.5 * free.max()          # not restored
     assert held[late].max() < 0.1 * free[late].min()    # restored
     assert left < 0.2, left  # damped, not only stiffened
+
+
+def test_auto_runs_the_control_for_an_elastic_lattice_where_it_was_measured():
+    """``hourglass_strain = "auto"`` (the default): 0.3 for a model without a
+    source term on a 2D lattice inside the control's measured limits, the
+    Courant number included (at 1.1 it grows by 0.24-0.33 a step on 9 x 9,
+    docs/stability.md), on a body held in x and y (a floating one drifts:
+    docs/numerics.md), 0 elsewhere, and never an error; an explicit value is
+    used as given."""
+    from tsph_core.case import StabilityWarning
+
+    def kappa(example, *edits):
+        return tsph.load_case(f"examples/{example}", overrides=list(edits)).strain_kappa
+
+    assert tsph.load_case("examples/soil_elastic.toml").numerics.hourglass_strain == "auto"
+    assert kappa("soil_elastic.toml") == 0.3
+    assert kappa("soil_elastic.toml", "geometry.hypothesis='plane_strain'") == 0.3
+    assert kappa("soil_half.toml") == 0.0        # a source term: the yield moves
+    assert kappa("bar_pulse.toml") == 0.0        # 1D
+    for edit in ("numerics.h_factor=0.9", "numerics.filter_strength=0.05",
+                 "numerics.free_side='follow'"):
+        assert kappa("soil_elastic.toml", edit) == 0.0, edit
+    assert kappa("soil_elastic.toml", "geometry.hypothesis='plane_strain'",
+                 "material.nu=0.47") == 0.0      # D_xy / D_xx = 0.887 > 0.852
+    assert kappa("soil_elastic.toml", "numerics.hourglass=0.5",
+                 "numerics.predictor='seed'") == 0.0
+    assert kappa("soil_elastic.toml", "numerics.hourglass_strain=0") == 0.0
+    with warnings.catch_warnings():  # forced past the measured Courant numbers
+        warnings.simplefilter("ignore", StabilityWarning)
+        fast = tsph.load_case("examples/soil_elastic.toml", force=True,
+                              overrides=["time.cfl=1.1"])
+    assert fast.strain_kappa == 0.0
+    # a floating body (every side free) or one held in x only: off
+    for bset, on in (("free", 0.0), ("fixed", 0.3), ("symmetry", 0.3), ("base_top", 0.3)):
+        assert elastic_case(2, boundary_set(bset, 2)).strain_kappa == on, bset
+    held_x = tsph.load_case("examples/soil_elastic.toml", overrides=[
+        "boundary[0].velocity={x=0.0}", "boundary[2].velocity={x=0.0}"])
+    assert held_x.strain_kappa == 0.0
+    assert kappa("soil_half.toml", "numerics.hourglass_strain=0.3") == 0.3
+    sim = tsph.Simulation(tsph.load_case("examples/soil_elastic.toml", overrides=[
+        "geometry.nx=11", "geometry.ny=21"]))
+    assert sim.hourglass_strain == 0.3 and sim.integrator._strain_kappa == 0.3
 
 
 def test_the_case_file_refuses_the_control_where_it_is_not_measured():

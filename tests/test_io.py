@@ -43,7 +43,12 @@ def test_every_example_passes_check(path, capsys):
      "predictor closed (auto), source coupling none (auto), filter 0.1, h_factor 1, "
      "hourglass strain 0.3"),
     ("soil_elastic.toml", ['numerics.tangential_gradient="quadratic"'],
-     "h_factor 1, tangential gradient quadratic"),
+     "h_factor 1, hourglass strain 0.3 (auto), tangential gradient quadratic"),
+    ("soil_elastic.toml", [], "h_factor 1, hourglass strain 0.3 (auto),"),
+    ("soil_elastic.toml", ["numerics.hourglass_strain=0", "numerics.threads=1"],
+     "h_factor 1, 1 thread"),
+    ("soil_elastic.toml", ["numerics.h_factor=0.9", "numerics.threads=1"],
+     "h_factor 0.9, 1 thread"),
 ])
 def test_check_prints_what_auto_resolves_to(example, sets, expected, capsys):
     overrides = [a for s in sets for a in ("--set", s)]

@@ -33,7 +33,13 @@ def test_spectral_radius_at_most_one(dim, hypothesis, bset, cfl):
     sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
                                        hypothesis=hypothesis))
     assert sim.real.stress.shape[1] == (4 if hypothesis == "plane_strain" else 2 * dim - 1)
-    assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10
+    # the 2D defaults run the hourglass-strain control ("auto") on a held
+    # body, whose map also carries the displacement and strain: their Jordan
+    # blocks at 1 give 1 + O(1e-7) in floating point
+    # (tests/test_hourglass_strain.py)
+    controlled = dim == 2 and bset != "free"
+    assert sim.hourglass_strain == (0.3 if controlled else 0.0)
+    assert spectral_radius(step_matrix(sim)) <= 1 + (2e-6 if controlled else 1e-10)
 
 
 def _random_start(sim, rng):

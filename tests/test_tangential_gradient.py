@@ -152,7 +152,7 @@ def test_spectral_radius_with_the_quadratic_fit(bset, kappa):
     sets with the control, ad hoc: docs/numerics.md)."""
     # the control doubles the unknowns: 9 x 9 keeps its matrix small (three
     # particles a side take the fit there)
-    kw = {"hourglass_strain": kappa, "n": 9} if kappa else {}
+    kw = {"hourglass_strain": kappa, "n": 9} if kappa else {"hourglass_strain": 0.0}
     sim = tsph.Simulation(elastic_case(2, boundary_set(bset, 2), cfl=0.9,
                                        tangential_gradient="quadratic", **kw))
     assert spectral_radius(step_matrix(sim)) <= 1 + (1e-10 if not kappa else 2e-6)

@@ -20,10 +20,19 @@ def test_bar_pulse_through_boundary_converges_at_second_order():
 
 
 def test_plane_wave_reproduces_uniaxial_strain_and_converges():
+    """The defaults run the hourglass-strain control ("auto"; its cell filter
+    replaces the fourth-order filter's stress part): measured 1.43e-2,
+    4.14e-3 and 1.20e-3, a rate of 1.79, against 1.75e-2, 4.98e-3 and
+    1.44e-3 (1.80) without it.  The sin^2 pulse's jump in its second time
+    derivative limits the order below 2 either way (a sin^4 pulse gives
+    1.99, docs/numerics.md, "Accuracy")."""
     ns = (201, 401, 801)
     results = [waves.plane_wave(n) for n in ns]
     errors = [e for e, _ in results]
-    assert rate(errors, ns) >= 1.8
+    assert results[-1][1].hourglass_strain == 0.3
+    assert rate(errors, ns) >= 1.75
+    bare, _ = waves.plane_wave(ns[-1], hourglass_strain=0.0)
+    assert errors[-1] < 0.9 * bare
     # sigma_yy = -rho c v behind a front running at sqrt(E / (rho (1 - nu^2)))
     _, sim = results[-1]
     c = np.sqrt(waves.E / (waves.RHO * (1 - waves.NU**2)))

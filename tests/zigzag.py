@@ -12,11 +12,13 @@ def free_column_pattern(option: str, kappa: float, steps: int = 1500):
     """Inject v_x = 0.01 (-1)^j m/s on the free column of the elastic soil
     sample at 11 x 21, its top held still (no load), with ``[numerics]
     option = kappa``: the pattern the real -> virtual interpolation cannot
-    see (tsph_core/hourglass.py).  Returns its amplitude in u_x after each
+    see (tsph_core/hourglass.py), with no other control (the defaults' "auto"
+    hourglass-strain control is set to 0 unless ``option`` is it).  Returns its amplitude in u_x after each
     step, and the kinetic and strain energy at the end over those at the
     start."""
     case = tsph.load_case("examples/soil_elastic.toml", overrides=[
-        f"geometry.nx={NX}", f"geometry.ny={NY}", f"numerics.{option}={kappa}"])
+        f"geometry.nx={NX}", f"geometry.ny={NY}", "numerics.hourglass_strain=0",
+        f"numerics.{option}={kappa}"])
     (top,) = [b for b in case.boundary if b.side == "top"]
     top.velocity["y"] = 0.0
     sim = tsph.Simulation(case)

@@ -137,6 +137,12 @@ STRAIN_RATIO_MAX = 0.852
 #: cfl 0.9 with the viscosity beta = 2; kappa 1 blew up (kappa beta cfl = 1)
 STRAIN_KAPPA_MAX = 0.3
 
+#: the largest Courant number at which "auto" runs ``hourglass_strain``: its
+#: maps are measured at cfl 0.1-0.9 (docs/stability.md); at 1.0 the four
+#: sets on 9 x 9 stay at 1 + 6.7e-7, at 1.1 (forced) they grow by 0.24-0.33
+#: a step, where the scheme without it is stable in three of the four
+STRAIN_CFL_MAX = 0.9
+
 #: the smallest ``filter_strength`` with which ``hourglass_strain`` was
 #: measured stable: at 0.08 the maps of the four boundary sets, both
 #: hypotheses, cfl 0.1-0.9, are at 1 + 6.7e-7 or less; at 0.05 the free set
@@ -202,17 +208,24 @@ class Numerics(_Strict):
         "2D only; with its stiffest pattern turning by sqrt(5.09 kappa) c dt / spacing <= 1.8 "
         "per step (kappa <= 1 up to cfl 0.79; docs/numerics.md) [-]",
     )
-    hourglass_strain: Real = Field(
-        default=0.0, ge=0.0, le=STRAIN_KAPPA_MAX,
+    hourglass_strain: Annotated[Real, Field(ge=0.0, le=STRAIN_KAPPA_MAX)] | Literal["auto"] = Field(
+        default="auto",
         description="hourglass-strain control kappa: step 1's stress gains kappa D times the "
         "hourglass strain sym(G_rv u) - N_rv eps at the virtual particles, with a viscosity "
         "on its rate, except where the real particles yield, and the filter's stress part "
         "becomes the cell filter, zero on quadratic fields up to the boundary rows "
         "(tsph_core/hourglass.py). Against finite elements it holds the odd-even zig-zag on "
         "free sides next to fixed or loaded corners to 1.19-1.23 times FE's u_x at the first "
-        "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without), at 1.6 times the "
-        "solver loop's time; 0 (default) is off, "
-        "0.3 the measured setting and the largest accepted; 2D lattices with h_factor 1 only "
+        "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without), at 1.3-1.6 times the "
+        "solver loop's time. 'auto' (default): 0.3 for a model without a source term (linear "
+        "elastic) on a 2D lattice where the control is measured stable (h_factor 1, "
+        "filter_strength >= 0.08, D_xy / D_xx <= 0.852, no hourglass control, free_side = "
+        "'momentum', cfl <= 0.9, a velocity prescribed in x and in y on some side: a floating "
+        "body drifts), else 0: with a source term its yield gate leaves the yielding corners' "
+        "mode as it is (first row 2.5 times FE at gamma = 2 with or without it) and it moves "
+        "the yield in the interior (docs/numerics.md). 0 is off, "
+        "0.3 the measured setting and the largest accepted; an explicit value is for 2D "
+        "lattices with h_factor 1 only "
         "(at 0.9 it grows from cfl 0.7), filter_strength >= 0.08 (with the filter off it "
         "grows) and D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), not with the hourglass "
         "control or free_side = 'follow' (docs/numerics.md) [-]",
@@ -410,7 +423,7 @@ class Case(_Strict):
             if not self.numerics.boundary_closure:
                 raise ValueError("numerics.tangential_gradient: 'quadratic' is a boundary "
                                  "closure and needs numerics.boundary_closure = true")
-        if self.numerics.hourglass_strain:
+        if self._explicit_strain_kappa():
             if bar:
                 raise ValueError("numerics.hourglass_strain: the hourglass-strain control is "
                                  "for 2D lattices (a bar has no corner modes); set it to 0")
@@ -515,6 +528,34 @@ class Case(_Strict):
         nu = self._parameters.nu
         return nu / (1.0 - nu) if self.hypothesis == "plane_strain" else nu
 
+    def _explicit_strain_kappa(self) -> float:
+        """``[numerics] hourglass_strain`` as the case file gives it, 0 for "auto"."""
+        k = self.numerics.hourglass_strain
+        return 0.0 if k == "auto" else float(k)
+
+    @property
+    def strain_kappa(self) -> float:
+        """The hourglass-strain control's kappa this case runs with:
+        ``[numerics] hourglass_strain``, "auto" resolved to 0.3 for a model
+        without a source term on a 2D lattice where the control is measured
+        stable (h_factor 1, filter_strength >= :data:`STRAIN_FILTER_MIN`,
+        ``D_xy / D_xx <=`` :data:`STRAIN_RATIO_MAX`, no hourglass control,
+        free_side "momentum", a Courant number of at most
+        :data:`STRAIN_CFL_MAX`) and held in both directions (a velocity
+        component x and y prescribed on some side: the control's stress at
+        the virtual particles by a free side exerts a net force, which a
+        floating body does not react), and to 0 otherwise."""
+        if self.numerics.hourglass_strain != "auto":
+            return float(self.numerics.hourglass_strain)
+        n = self.numerics
+        on = (self.geometry.kind != "bar" and not self._model.has_source
+              and abs(n.h_factor - 1.0) <= 1e-12 and n.filter_strength >= STRAIN_FILTER_MIN
+              and self._coupling_ratio() <= STRAIN_RATIO_MAX and not n.hourglass
+              and n.free_side == "momentum"
+              and self.wave_speed() * self.steps()[1] / self.spacing() <= STRAIN_CFL_MAX + 1e-9
+              and {"x", "y"} <= {c for b in self.boundary for c in b.velocity})
+        return STRAIN_KAPPA_MAX if on else 0.0
+
     def _check_time(self, force: bool) -> None:
         """The Courant number and h_factor within the stable map, the step
         count within ``time.max_steps``."""
@@ -559,13 +600,13 @@ class Case(_Strict):
                     f"is unstable beyond 2); lower numerics.hourglass to "
                     f"{OMEGA_DT_MAX ** 2 / (LAMBDA_MAX * (c * dt / d) ** 2):.3g} or the "
                     "Courant number")
-        if self.numerics.hourglass_strain and self.numerics.filter_strength < STRAIN_FILTER_MIN:
+        if self._explicit_strain_kappa() and self.numerics.filter_strength < STRAIN_FILTER_MIN:
             problems.append(
                 f"numerics.hourglass_strain with numerics.filter_strength = "
                 f"{self.numerics.filter_strength:g}: the control is measured stable for "
                 f"filter_strength >= {STRAIN_FILTER_MIN:g} (its one-step map grows by 2.2e-5 a "
                 "step at 0.05 and 1.7e-4 with the filter off, free sides, cfl 0.1)")
-        if self.numerics.hourglass_strain and abs(self.numerics.h_factor - 1.0) > 1e-12:
+        if self._explicit_strain_kappa() and abs(self.numerics.h_factor - 1.0) > 1e-12:
             problems.append(
                 f"numerics.hourglass_strain with numerics.h_factor = "
                 f"{self.numerics.h_factor:g}: the control is measured stable at h_factor 1 "

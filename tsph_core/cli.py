@@ -307,8 +307,8 @@ def _numerics_line(num, sim) -> str:
              f"filter {num.filter_strength:g}", f"h_factor {num.h_factor:g}"]
     if num.hourglass:
         parts.append(f"hourglass {num.hourglass:g}")
-    if num.hourglass_strain:
-        parts.append(f"hourglass strain {num.hourglass_strain:g}")
+    if sim.hourglass_strain:
+        parts.append(f"hourglass strain {resolved('hourglass_strain', f'{sim.hourglass_strain:g}')}")
     if num.free_side != "momentum":
         parts.append(f"free side {num.free_side}")
     if num.tangential_gradient != "linear":
@@ -316,7 +316,8 @@ def _numerics_line(num, sim) -> str:
     if not num.boundary_closure:
         parts.append("boundary closure off")
     if num.backend == "compiled":
-        parts.append(f"{numba.get_num_threads()} threads")
+        n = numba.get_num_threads()
+        parts.append(f"{n} thread{'' if n == 1 else 's'}")
     return ", ".join(parts)
 
 

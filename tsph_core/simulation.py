@@ -180,6 +180,9 @@ class Simulation:
         self.predictor = num.predictor
         if self.predictor == "auto":
             self.predictor = "seed" if num.hourglass else "closed"
+        #: the hourglass-strain control's kappa, ``[numerics] hourglass_strain``
+        #: with "auto" resolved (:attr:`tsph_core.case.Case.strain_kappa`)
+        self.hourglass_strain = case.strain_kappa
         self.integrator = integrator(
             self.scene, self.elastic, self.density, self.boundary,
             self.model if self.model.has_source else None, p,
@@ -187,7 +190,7 @@ class Simulation:
                      boundary_closure=num.boundary_closure,
                      source_substep_limit=num.source_substep_limit,
                      source_coupling=coupling,
-                     hourglass=num.hourglass, hourglass_strain=num.hourglass_strain,
+                     hourglass=num.hourglass, hourglass_strain=self.hourglass_strain,
                      predictor=self.predictor,
                      free_side=num.free_side),
         )
