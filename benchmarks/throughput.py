@@ -39,9 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
 
-def elastic_rectangle(n, backend="compiled", threads=None) -> tsph.Case:
+def elastic_rectangle(n, backend="compiled", threads=None, control="auto") -> tsph.Case:
     """The elastic rectangle: n x (2n - 1) real particles over 1 m x 2 m,
-    linear elastic, fixed base, ramped top velocity, free sides, cfl 0.5."""
+    linear elastic, fixed base, ramped top velocity, free sides, cfl 0.5;
+    ``control``: ``[numerics] hourglass_strain`` (the default "auto" runs the
+    control here, since 2026-12-25; "0": the scheme without it)."""
     return tsph.Case(
         geometry={"kind": "rectangle", "width": 1.0, "height": 2.0, "nx": n, "ny": 2 * n - 1},
         material={"model": "linear_elastic", "density": 2000.0, "E": 8e7, "nu": 0.3},
@@ -49,12 +51,13 @@ def elastic_rectangle(n, backend="compiled", threads=None) -> tsph.Case:
         boundary=[{"side": "bottom", "velocity": {"x": 0.0, "y": 0.0}},
                   {"side": "top", "velocity": {"x": 0.0, "y": {"kind": "ramp", "value": -1.0,
                                                                "t0": 0.05}}}],
-        numerics={"backend": backend, "threads": threads},
+        numerics={"backend": backend, "threads": threads,
+                  "hourglass_strain": control if control == "auto" else float(control)},
     )
 
 
-def elastic_case(n, steps, backend, threads):
-    case = elastic_rectangle(n, backend, threads)
+def elastic_case(n, steps, backend, threads, control="auto"):
+    case = elastic_rectangle(n, backend, threads, control)
     t = time.perf_counter()
     sim = tsph.Simulation(case)
     setup = time.perf_counter() - t
@@ -65,16 +68,16 @@ def elastic_case(n, steps, backend, threads):
     return sim.real.n * steps / wall, wall, setup
 
 
-def worker(n, steps, backend, threads):
+def worker(n, steps, backend, threads, control="auto"):
     """One elastic run in this process: prints rate, wall, set-up and peak memory."""
-    rate, wall, setup = elastic_case(n, steps, backend, threads)
+    rate, wall, setup = elastic_case(n, steps, backend, threads, control)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: KiB
     print(json.dumps(dict(rate=rate, wall=wall, setup=setup, peak_bytes=peak)))
 
 
-def in_process(n, steps, backend, threads):
+def in_process(n, steps, backend, threads, control="auto"):
     out = subprocess.run([sys.executable, __file__, "--worker", str(n), str(steps), backend,
-                          str(threads)], capture_output=True, text=True, check=True)
+                          str(threads), control], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -195,17 +198,22 @@ def main():
     ap.add_argument("--no-soil", action="store_true")
     ap.add_argument("--soil-only", action="store_true",
                     help="only the main job, both backends and both couplings")
-    ap.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--control", choices=["auto", "0", "both"], default="auto",
+                    help="the elastic rectangle's hourglass_strain: the default 'auto' (the "
+                         "control on), '0' (the scheme without it), or both side by side; "
+                         "other than 'auto' the results go to throughput_control.{json,txt}")
+    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        n, steps, backend, threads = args.worker
-        return worker(int(n), int(steps), backend, int(threads))
+        n, steps, backend, threads, control = args.worker
+        return worker(int(n), int(steps), backend, int(threads), control)
     if args.soil_only:
         return soil_only(min(2, numba.config.NUMBA_NUM_THREADS))
     cores = numba.config.NUMBA_NUM_THREADS
     rows, lines = [], []
+    controls = ["auto", "0"] if args.control == "both" else [args.control]
     head = (f"{'case':<28}{'real':>9}{'backend':>11}{'threads':>8}{'p-steps/s':>12}"
-            f"{'wall [s]':>10}{'set-up [s]':>11}{'peak B/real':>12}")
+            f"{'wall [s]':>10}{'set-up [s]':>11}{'peak B/real':>12}{'control':>9}")
     lines.append(head)
     print(head, flush=True)
     for n in args.sizes:
@@ -213,15 +221,15 @@ def main():
         runs = [("compiled", 1), ("compiled", min(2, cores))]
         if n <= args.reference_up_to:
             runs.append(("reference", 1))
-        for backend, threads in runs:
+        for (backend, threads), control in ((run, c) for run in runs for c in controls):
             steps = args.steps if backend == "compiled" else max(20, args.steps // 5)
             steps = max(10, min(steps, int(4e7 // real)))  # about 10 s of stepping at most
-            r = in_process(n, steps, backend, threads)
+            r = in_process(n, steps, backend, threads, control)
             rows.append(dict(case="elastic rectangle", real=real, backend=backend,
-                             threads=threads, steps=steps, **r))
+                             threads=threads, steps=steps, hourglass_strain=control, **r))
             lines.append(f"{'elastic rectangle':<28}{real:>9}{backend:>11}{threads:>8}"
                          f"{r['rate']:>12.3g}{r['wall']:>10.2f}{r['setup']:>11.2f}"
-                         f"{r['peak_bytes'] / real:>12.0f}")
+                         f"{r['peak_bytes'] / real:>12.0f}{control:>9}")
             print(lines[-1], flush=True)
     if not args.no_soil:
         for backend in ("compiled", "reference"):
@@ -237,8 +245,12 @@ def main():
     for threads in (1, min(2, cores)):
         bw, fr = machine(threads)
         best = min(bw / nbytes, fr / flops)
+        # the bound is the fused step's, without the hourglass-strain control
+        # (its phases add passes): compared with that run where there is one
+        bare = "0" if "0" in controls else "auto"
         measured = max((r["rate"] for r in rows if r["case"] == "elastic rectangle"
                         and r["backend"] == "compiled" and r["threads"] == threads
+                        and r.get("hourglass_strain") == bare
                         and r["real"] == max(x["real"] for x in rows)), default=float("nan"))
         limit.append(dict(threads=threads, bandwidth=bw, flop_rate=fr, bound=best,
                           measured_largest=measured))
@@ -255,10 +267,11 @@ def main():
     meta = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
                 machine=platform.processor() or platform.machine(), cores=os.cpu_count(),
                 python=platform.python_version(), numba=numba.__version__)
-    (OUT / "throughput.json").write_text(json.dumps(
+    stem = "throughput" if args.control == "auto" else "throughput_control"
+    (OUT / f"{stem}.json").write_text(json.dumps(
         dict(meta=meta, rows=rows, limit=dict(flops=flops, bytes=nbytes, **sizes, runs=limit)),
         indent=1))
-    (OUT / "throughput.txt").write_text(
+    (OUT / f"{stem}.txt").write_text(
         f"# {meta['date']}, {meta['cores']} cores, numba {meta['numba']}\n" + "\n".join(lines) + "\n")
 
 

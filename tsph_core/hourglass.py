@@ -64,7 +64,9 @@ odd-even modes"; benchmarks/hourglass.py):
   it is not on by default.
 
 **The hourglass-strain control**, ``[numerics] hourglass_strain = kappa``
-(off by default; 2D lattices, h_factor 1).  Three pieces, measured
+(2D lattices, h_factor 1; the default "auto" runs it at 0.3 for a model
+without a source term on a held body, ``tsph_core.case.Case.strain_kappa``,
+docs/numerics.md, "The defaults").  Three pieces, measured
 together (docs/numerics.md, "With a cell filter on the stress, a viscosity
 and a yield gate"; benchmarks/hourglass_strain.py):
 
