@@ -303,6 +303,29 @@ def test_the_control_is_refused_and_grows_above_its_poisson_ratio_limit(monkeypa
     assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1 + 1e-4
 
 
+def test_with_the_quadratic_fit_the_control_has_a_lower_poisson_ratio_limit(monkeypatch):
+    """With ``tangential_gradient = "quadratic"`` plane strain nu = 0.44
+    (D_xy / D_xx = 0.786) is accepted and stable, 0.45 refused (and "auto"
+    leaves the control off there); with the limit lifted 0.46 grows (measured
+    9.0e-4 a step in the free set at cfl 0.5; stable with the linear fit)."""
+    from tsph_core import case as case_module
+
+    def free(nu, **kw):
+        return elastic_case(2, boundary_set("free", 2), n=9, cfl=0.5, hypothesis="plane_strain",
+                            nu=nu, tangential_gradient="quadratic", **kw)
+
+    sim = tsph.Simulation(free(0.44, hourglass_strain=KAPPA))
+    assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() <= 1 + 2e-6
+    with pytest.raises(ValueError, match="'quadratic' the control grows for D_xy / D_xx = 0.818"):
+        free(0.45, hourglass_strain=KAPPA)
+    held = elastic_case(2, boundary_set("fixed", 2), n=9, hypothesis="plane_strain", nu=0.45,
+                        tangential_gradient="quadratic")
+    assert held.strain_kappa == 0.0
+    monkeypatch.setattr(case_module, "STRAIN_QUADRATIC_RATIO_MAX", 1.0)
+    sim = tsph.Simulation(free(0.46, hourglass_strain=KAPPA))
+    assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1 + 1e-4
+
+
 @pytest.mark.parametrize("filter_strength, grows", [(0.1, False), (0.0, True)])
 def test_without_the_filter_the_control_grows(filter_strength, grows):
     """Why the case file asks for filter_strength >= 0.08: on the free 9 x 9

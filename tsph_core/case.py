@@ -137,6 +137,13 @@ STRAIN_RATIO_MAX = 0.852
 #: cfl 0.9 with the viscosity beta = 2; kappa 1 blew up (kappa beta cfl = 1)
 STRAIN_KAPPA_MAX = 0.3
 
+#: the largest D_xy / D_xx for ``hourglass_strain`` with ``tangential_gradient
+#: = "quadratic"``: on 9 x 9 at cfl 0.1-0.9 plane strain nu = 0.44 (0.786)
+#: stays at 1 + 1.3e-7, 0.45 (0.818) grows by 2.2e-4 a step in the free set
+#: and 1.0e-4 in the symmetry set, 0.46 by 9.0e-4 and 4.0e-4 (with the linear
+#: fit 0.46 is stable: STRAIN_RATIO_MAX)
+STRAIN_QUADRATIC_RATIO_MAX = 0.786
+
 #: the largest Courant number at which "auto" runs ``hourglass_strain``: its
 #: maps are measured at cfl 0.1-0.9 (docs/stability.md); at 1.0 the four
 #: sets on 9 x 9 stay at 1 + 6.7e-7, at 1.1 (forced) they grow by 0.24-0.33
@@ -438,6 +445,14 @@ class Case(_Strict):
                     f"{STRAIN_RATIO_MAX:g} (plane strain nu <= "
                     f"{STRAIN_RATIO_MAX / (1 + STRAIN_RATIO_MAX):.3g}; measured, "
                     "docs/stability.md); set it to 0")
+            if (self.numerics.tangential_gradient == "quadratic"
+                    and ratio > STRAIN_QUADRATIC_RATIO_MAX):
+                raise ValueError(
+                    f"numerics.hourglass_strain: with tangential_gradient = 'quadratic' the "
+                    f"control grows for D_xy / D_xx = {ratio:.3g} (nu = {nu:g}, "
+                    f"{self.hypothesis}); it is stable for at most "
+                    f"{STRAIN_QUADRATIC_RATIO_MAX:g} (plane strain nu <= 0.44; measured, "
+                    "docs/stability.md); use tangential_gradient = 'linear'")
             if self.numerics.free_side == "follow":
                 raise ValueError("numerics.hourglass_strain: with free_side = 'follow' the "
                                  "first row of the elastic half sample is 1.5-1.8 times FE "
@@ -550,7 +565,10 @@ class Case(_Strict):
         n = self.numerics
         on = (self.geometry.kind != "bar" and not self._model.has_source
               and abs(n.h_factor - 1.0) <= 1e-12 and n.filter_strength >= STRAIN_FILTER_MIN
-              and self._coupling_ratio() <= STRAIN_RATIO_MAX and not n.hourglass
+              and self._coupling_ratio() <= (STRAIN_QUADRATIC_RATIO_MAX
+                                             if n.tangential_gradient == "quadratic"
+                                             else STRAIN_RATIO_MAX)
+              and not n.hourglass
               and n.free_side == "momentum"
               and self.wave_speed() * self.steps()[1] / self.spacing() <= STRAIN_CFL_MAX + 1e-9
               and {"x", "y"} <= {c for b in self.boundary for c in b.velocity})
