@@ -257,6 +257,15 @@ def test_auto_runs_the_control_for_an_elastic_lattice_where_it_was_measured():
     held_x = tsph.load_case("examples/soil_elastic.toml", overrides=[
         "boundary[0].velocity={x=0.0}", "boundary[2].velocity={x=0.0}"])
     assert held_x.strain_kappa == 0.0
+    # asked for on such a body, it runs, with a warning
+    floating = dict(geometry={"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": 9,
+                              "ny": 9},
+                    material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
+                    time={"end": 1.0})
+    assert tsph.Case(**floating).strain_kappa == 0.0
+    with pytest.warns(StabilityWarning, match="floating body drifts"):
+        asked = tsph.Case(**floating, numerics={"hourglass_strain": KAPPA})
+    assert asked.strain_kappa == KAPPA
     assert kappa("soil_half.toml", "numerics.hourglass_strain=0.3") == 0.3
     sim = tsph.Simulation(tsph.load_case("examples/soil_elastic.toml", overrides=[
         "geometry.nx=11", "geometry.ny=21"]))

@@ -480,7 +480,20 @@ class Case(_Strict):
                 )
         self._check_boundary(sides)
         self._check_time((info.context or {}).get("force", False))
+        if self._explicit_strain_kappa() and not self._held():
+            warnings.warn(
+                "numerics.hourglass_strain on a body with no velocity prescribed in x or in y: "
+                "the control's stress by a free side exerts a net force, and a floating body "
+                "drifts (the free 13 x 13 square's energy test ends at 3.8 times its start "
+                "after 200,000 steps; docs/numerics.md, \"The defaults\")",
+                StabilityWarning, stacklevel=2)
         return self
+
+    def _held(self) -> bool:
+        """Whether some side prescribes a velocity in x and some side one in y
+        (in 2D; a bar: in x)."""
+        held = {c for b in self.boundary for c in b.velocity}
+        return {"x"} <= held if self.geometry.kind == "bar" else {"x", "y"} <= held
 
     def _check_boundary(self, sides) -> None:
         """Known sides and components, and each side's component prescribed once."""
@@ -571,7 +584,7 @@ class Case(_Strict):
               and not n.hourglass
               and n.free_side == "momentum"
               and self.wave_speed() * self.steps()[1] / self.spacing() <= STRAIN_CFL_MAX + 1e-9
-              and {"x", "y"} <= {c for b in self.boundary for c in b.velocity})
+              and self._held())
         return STRAIN_KAPPA_MAX if on else 0.0
 
     def _check_time(self, force: bool) -> None:
