@@ -195,7 +195,9 @@ def test_the_backends_agree_to_round_off_with_the_control(example, end, edits):
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
 def test_spectral_radius_with_the_control(bset, hypothesis):
     """The one-step map over (velocity, stress, displacement, strain) on 9 x 9
-    at cfl 0.1, 0.5 and 0.9.  The growth a defect gives is far above the
+    at cfl 0.1, 0.5 and 0.9: the 2D elastic defaults' stability, since
+    "auto" runs the control on a held body (tests/test_stability.py has the
+    scheme without it on 13 x 13).  The growth a defect gives is far above the
     bound: without the viscosity (beta = 0) the free set grows by 2.8e-4 a
     step at cfl 0.1, and the cell filter without the control's stress by
     up to 4e-5 in the symmetry set (benchmarks/hourglass_strain.py); the

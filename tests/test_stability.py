@@ -30,16 +30,15 @@ SCENES = [(1, None), (2, "plane_stress"), (2, "plane_strain")]
 @pytest.mark.parametrize("bset", list(BOUNDARY_SETS))
 @pytest.mark.parametrize("dim, hypothesis", SCENES)
 def test_spectral_radius_at_most_one(dim, hypothesis, bset, cfl):
+    """The scheme, without the hourglass-strain control that the 2D defaults
+    run on a held body ("auto"): its one-step map on 9 x 9 in all four sets,
+    both hypotheses, cfl 0.1-0.9, is tests/test_hourglass_strain.py's
+    test_spectral_radius_with_the_control (its map also carries the
+    displacement and strain, whose Jordan blocks at 1 give 1 + O(1e-7))."""
     sim = tsph.Simulation(elastic_case(dim, boundary_set(bset, dim), cfl=cfl,
-                                       hypothesis=hypothesis))
+                                       hypothesis=hypothesis, hourglass_strain=0.0))
     assert sim.real.stress.shape[1] == (4 if hypothesis == "plane_strain" else 2 * dim - 1)
-    # the 2D defaults run the hourglass-strain control ("auto") on a held
-    # body, whose map also carries the displacement and strain: their Jordan
-    # blocks at 1 give 1 + O(1e-7) in floating point
-    # (tests/test_hourglass_strain.py)
-    controlled = dim == 2 and bset != "free"
-    assert sim.hourglass_strain == (0.3 if controlled else 0.0)
-    assert spectral_radius(step_matrix(sim)) <= 1 + (2e-6 if controlled else 1e-10)
+    assert spectral_radius(step_matrix(sim)) <= 1 + 1e-10
 
 
 def _random_start(sim, rng):
