@@ -31,8 +31,11 @@ def test_plane_wave_reproduces_uniaxial_strain_and_converges():
     errors = [e for e, _ in results]
     assert results[-1][1].hourglass_strain == 0.3
     assert rate(errors, ns) >= 1.75
-    bare, _ = waves.plane_wave(ns[-1], hourglass_strain=0.0)
-    assert errors[-1] < 0.9 * bare
+    # the scheme without the control keeps its own rate, and the control is
+    # more accurate at every resolution
+    bare = [waves.plane_wave(n, hourglass_strain=0.0)[0] for n in ns]
+    assert rate(bare, ns) >= 1.8
+    assert all(e < 0.9 * b for e, b in zip(errors, bare))
     # sigma_yy = -rho c v behind a front running at sqrt(E / (rho (1 - nu^2)))
     _, sim = results[-1]
     c = np.sqrt(waves.E / (waves.RHO * (1 - waves.NU**2)))
