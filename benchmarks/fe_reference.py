@@ -66,14 +66,16 @@ def smooth_load(t):
     return -V0 * fo.smootherstep(np.asarray(t) / T0)
 
 
-def tsph_case(example, nx, end, material=None):
+def tsph_case(example, nx, end, material=None, cfl=None):
+    """The example on an nx x (2 nx - 1) lattice to ``end``, its top loaded
+    with the smooth load, at a step that divides 0.1 s, at or below the
+    Courant number ``cfl`` (default: the example's)."""
     data = tsph.load_case(ROOT / "examples" / example).model_dump(by_alias=True)
     data["geometry"].update(nx=nx, ny=2 * nx - 1)
     data["time"]["end"] = end
-    # a step that divides 0.1 s, at or below the default Courant number
     m = data["material"]
     c = np.sqrt(m["E"] / (m["density"] * (1 - m["nu"] ** 2)))
-    dt_cfl = data["time"]["cfl"] * 0.5 / (nx - 1) / c
+    dt_cfl = (cfl or data["time"]["cfl"]) * 0.5 / (nx - 1) / c
     data["time"]["dt"] = 0.1 / np.ceil(0.1 / dt_cfl)
     t = np.linspace(0.0, T0, 2001)
     table = {"kind": "table", "t": list(t) + [10.0], "values": list(smooth_load(t)) + [-V0]}

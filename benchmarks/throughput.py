@@ -9,7 +9,8 @@ and cached before timing) for
   Each run is its own process, so that its peak resident memory
   (``ru_maxrss``, set-up included) can be reported per real particle;
 * the main job, ``examples/soil_full.toml`` (Perzyna Cam-Clay, 3,321 real
-  particles, 1,678 steps to 0.1 s), compiled (2 threads) and reference.
+  particles, 1,119 steps to 0.1 s at the default cfl 0.75), compiled (2 threads)
+  and reference.
 
 Writes benchmarks/results/throughput.{json,txt}.  The machine is noisy:
 compare ratios within one run, not across runs.
@@ -83,7 +84,7 @@ def in_process(n, steps, backend, threads, control="auto"):
 
 def soil(backend, threads, coupling="auto"):
     """The main job's solver loop: (particle-steps/s, wall [s], physical
-    balance, counted balance)."""
+    balance, counted balance, steps)."""
     case = tsph.load_case(ROOT / "examples" / "soil_full.toml")
     case.numerics.backend = backend
     case.numerics.threads = threads
@@ -93,7 +94,8 @@ def soil(backend, threads, coupling="auto"):
     t = time.perf_counter()
     sim.advance()
     wall = time.perf_counter() - t
-    return sim.real.n * sim.n_steps / wall, wall, sim.physical_balance(), sim.balance()
+    return (sim.real.n * sim.n_steps / wall, wall, sim.physical_balance(), sim.balance(),
+            sim.n_steps)
 
 
 def soil_only(threads):
@@ -107,7 +109,7 @@ def soil_only(threads):
     lines.append(head)
     for backend in ("compiled", "reference"):
         for coupling in ("taylor", "split"):
-            rate, wall, physical, counted = soil(backend, threads, coupling)
+            rate, wall, physical, counted, _ = soil(backend, threads, coupling)
             rows.append(dict(backend=backend, coupling=coupling, threads=threads, rate=rate,
                              wall=wall, physical_balance=physical, balance=counted))
             lines.append(f"{backend:>10} {coupling:>8} {threads:>7} {rate:>10.3g} {wall:>9.2f} "
@@ -233,9 +235,9 @@ def main():
             print(lines[-1], flush=True)
     if not args.no_soil:
         for backend in ("compiled", "reference"):
-            rate, wall, _, balance = soil(backend, min(2, cores))
+            rate, wall, _, balance, steps = soil(backend, min(2, cores))
             rows.append(dict(case="soil_full to 0.1 s", real=3321, backend=backend,
-                             threads=min(2, cores), steps=1678, rate=rate, wall=wall,
+                             threads=min(2, cores), steps=steps, rate=rate, wall=wall,
                              balance=balance))
             lines.append(f"{'soil_full to 0.1 s':<28}{3321:>9}{backend:>11}{min(2, cores):>8}"
                          f"{rate:>12.3g}{wall:>10.2f}   balance {balance:.4f}")

@@ -37,7 +37,7 @@ CASES = {
                                           "cannot import model 'no_pkg.mod:Model'"),
     "unknown geometry kind": (edit('kind = "rectangle"', 'kind = "circle"'), "geometry"),
     "negative end time": (edit("end = 0.2 ", "end = -1.0 "), "time.end: Input should be greater than 0"),
-    "cfl too large": (edit("cfl = 0.5", "cfl = 2.0"), "time.cfl = 2 is above the stable limit 0.9"),
+    "cfl too large": (edit("cfl = 0.75", "cfl = 2.0"), "time.cfl = 2 is above the stable limit 0.9"),
     "unequal spacing": (edit("width = 0.5", "width = 0.6"), "lattice spacing must be equal"),
     "unknown component": (edit("velocity = { x = 0.0 }\ntraction", "velocity = { z = 0.0 }\ntraction"),
                           'boundary[1] (side "left").velocity.z'),

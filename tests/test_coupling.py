@@ -146,11 +146,13 @@ def test_relaxation_holds_zero_prescribed_stress():
     assert lost > 0 and work == pytest.approx(lost, rel=1e-10)
 
 
-def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05):
+def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05, cfl=None):
     """The half soil sample pulled at the top (v_y a ramp to ``velocity`` in
     ``t0``): the Cam-Clay tension cut-off (docs/stability.md).  Returns the
     simulation, advanced to ``end``."""
     case = tsph.load_case(ROOT / "examples" / "soil_half.toml")
+    if cfl:
+        case.time.cfl = cfl
     case.geometry.nx, case.geometry.ny = n
     case.time.end = end
     case.boundary[2].velocity["y"] = tsph.loads.RampLoad(kind="ramp", value=velocity, t0=t0)
@@ -163,12 +165,15 @@ def _pulled(coupling, n=(11, 21), end=0.1, velocity=1.0, t0=0.05):
 
 def test_pulled_sample_balances_energy():
     """[stress] acceptance 3, the ramp: pulled to +1 m/s in 0.05 s, to 0.1 s,
-    the split coupling balances to 5 % and the taylor coupling (the
-    default) to 1 % (measured at 11 x 21: 1.037 and 1.0022; with the earlier cut-off,
-    1.80 to 0.1 s and a pc driven to zero).  The cut-off's flow is
-    deviatoric, so pc stays at pc0 where the sample is pulled."""
-    for coupling, bound in (("split", 0.05), ("taylor", 0.01)):
-        sim = _pulled(coupling)
+    the split coupling balances to 5 % at cfl 0.5 and the taylor coupling
+    (the default) to 1 % at the default cfl (measured at 11 x 21: 1.037 and
+    1.0022 at cfl 0.5; with the earlier cut-off, 1.80 to 0.1 s and a pc
+    driven to zero).  The split coupling's error grows with the step: 1.057
+    at cfl 0.75, the default since 2026-12-25 (docs/benchmarks.md, "The
+    default Courant number").  The cut-off's flow is deviatoric, so pc
+    stays at pc0 where the sample is pulled."""
+    for coupling, bound, cfl in (("split", 0.05, 0.5), ("taylor", 0.01, None)):
+        sim = _pulled(coupling, cfl=cfl)
         assert abs(sim.balance() - 1) < bound, (coupling, sim.balance())
         assert sim.real.state[:, 0].min() == pytest.approx(CC["pc0"])
 
@@ -217,7 +222,10 @@ def test_pulled_sample_matches_the_fe_oracle():
     Q9 elements whose nodes are the 11 x 21 particles, the same model's
     source at the Gauss points, 12 s): external work and dissipation at
     0.1 s.  Measured: FE W = 3,956 J/m; tsph taylor 3,949 (0.2 %), split
-    4,043 (2.2 %, its stiff-limit splitting error, docs/stability.md)."""
+    4,043 (2.2 %, its stiff-limit splitting error, docs/stability.md) at
+    cfl 0.5.  Taylor at the default cfl 0.75: W 0.12 % low, D 0.17 % high;
+    split is checked at 0.5, where it was measured: at 0.75 its D is 8.3 %
+    high (docs/benchmarks.md, "The default Courant number")."""
     import fe_oracle as fo
     from tsph_models.perzyna_cam_clay import PerzynaCamClay
 
@@ -228,8 +236,8 @@ def test_pulled_sample_matches_the_fe_oracle():
                           "top": {"velocity": {"x": 0.0, "y": lambda t: min(t / 0.05, 1.0)}}})
     w_fe, d_fe = fe.energy.external_work[-1], fe.energy.dissipation[-1]
     assert abs(fe.energy.balance()[-1] - 1) < 1e-6
-    for coupling, bound in (("taylor", 0.005), ("split", 0.04)):
-        sim = _pulled(coupling)
+    for coupling, bound, cfl in (("taylor", 0.005, None), ("split", 0.04, 0.5)):
+        sim = _pulled(coupling, cfl=cfl)
         assert abs(sim.energy()["external_work"] / w_fe - 1) < bound, coupling
         assert abs(sim.vp_dissipation / d_fe - 1) < 2 * bound, coupling
 

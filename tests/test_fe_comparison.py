@@ -114,9 +114,11 @@ def test_the_hourglass_control_removes_the_zig_zag(pair):
     (without the control, with the default closed predictor, 5.83 / 0.18 /
     1.84 / 1.07 / 1.14), and the all-particle u_x error 0.061 (0.126
     without; the control takes the seed's predictor).  The particles next to the
-    singular corner stay above FE: issue 9 acceptance 1 (25 %) does not hold."""
+    singular corner stay above FE: issue 9 acceptance 1 (25 %) does not hold.
+    At cfl 0.5, where it was measured: at the default 0.75, near the
+    control's limit of 0.79, the balance is 1.0024."""
     sim0, fe = pair
-    case = tsph_case("soil_elastic.toml", 21, T)
+    case = tsph_case("soil_elastic.toml", 21, T, cfl=0.5)
     case.numerics.hourglass = 1.0
     sim = tsph.Simulation(case)
     sim.advance()

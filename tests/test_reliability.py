@@ -44,7 +44,7 @@ REFUSED = {
     "density = 1e-300": (edit(ELASTIC, "density = 2000.0", "density = 1e-300"),
                          "above time.max_steps"),
     "time.end = inf": (edit(ELASTIC, "end = 0.2 ", "end = inf "), "time.end: Input should be a finite number"),
-    "time.end = 1e30": (edit(ELASTIC, "end = 0.2 ", "end = 1e30 "), "= 1.68e+34 steps, above time.max_steps"),
+    "time.end = 1e30": (edit(ELASTIC, "end = 0.2 ", "end = 1e30 "), "= 1.12e+34 steps, above time.max_steps"),
     "time.dt = 1e-30": (edit(ELASTIC, "end = 0.2 ", "dt = 1e-30\nend = 0.2 "), "= 2e+29 steps, above time.max_steps"),
     "time.dt = inf": (edit(ELASTIC, "end = 0.2 ", "dt = inf\nend = 0.2 "), "time.dt: Input should be a finite number"),
     # c = 209.7 m/s, spacing 0.025 m: Courant numbers 1.5 and 3
@@ -129,7 +129,7 @@ def test_a_dt_at_the_stable_limit_is_accepted_and_force_runs_beyond_it(tmp_path,
     path = tmp_path / "c.toml"
     path.write_text(edit(ELASTIC, "end = 0.2 ", f"dt = {float(0.9 * d / c)!r}\nend = 0.2 "))
     assert main(["check", str(path)]) == 0
-    path.write_text(edit(ELASTIC, "cfl = 0.5", "cfl = 1.2"))
+    path.write_text(edit(ELASTIC, "cfl = 0.75", "cfl = 1.2"))
     capsys.readouterr()
     assert main(["check", str(path)]) == 2
     assert "time.cfl = 1.2 is above the stable limit 0.9" in capsys.readouterr().err

@@ -41,6 +41,13 @@ Count = Annotated[int, Field(strict=True)]
 #: below 0.1 was measured
 CFL_RANGE = (0.1, 0.9)
 STABLE_CFL = CFL_RANGE[1]
+#: the default ``time.cfl``.  Measured side by side against 0.5 (the default
+#: until 2026-12-25) and 0.9 by benchmarks/default_cfl.py: against finite
+#: elements the elastic and the viscoplastic half samples are as accurate at
+#: 0.75 as at 0.5 (docs/benchmarks.md, "The default Courant number"), and
+#: the main job takes two thirds of the steps; 0.75
+#: stays below the accepted 0.9 and below 0.79, where ``hourglass = 1`` ends
+DEFAULT_CFL = 0.75
 #: accepted range of ``numerics.h_factor`` outside ``force``: 1.2 grows in 1D
 #: at cfl 0.1-0.3, 1.5 for every cfl (docs/stability.md)
 H_FACTOR_RANGE = (0.8, 1.0)
@@ -100,10 +107,11 @@ class Boundary(_Strict):
 class Time(_Strict):
     end: Real = Field(gt=0, description="end time [s]; reached exactly")
     cfl: Real = Field(
-        default=0.5, gt=0, le=2.0,
+        default=DEFAULT_CFL, gt=0, le=2.0,
         description=f"Courant number: dt = cfl * spacing / wave speed; in [{CFL_RANGE[0]}, "
         f"{CFL_RANGE[1]}], the measured stable range (docs/stability.md; with --force, up to "
-        "2) [-]",
+        "2). The default is as accurate against finite elements as 0.5 and takes two thirds "
+        "of its steps (benchmarks/default_cfl.py) [-]",
     )
     dt: Real | None = Field(
         default=None, gt=0,
