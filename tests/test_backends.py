@@ -241,10 +241,13 @@ def test_the_rosenbrock_lu_solves_and_refuses_singular_matrices():
     assert not _lu_solve(np.array([[np.nan, 1.0], [1.0, 1.0]]), np.ones(2))
 
 
-def _run(path, backend, end=None, threads=None, coupling="split", cfl=None, **edit):
+def _run(path, backend, end=None, threads=None, coupling="split", cfl=None, tangential=None,
+         **edit):
     case = tsph.load_case(path)
     if cfl:
         case.time.cfl = cfl
+    if tangential:
+        case.numerics.tangential_gradient = tangential
     case.numerics.backend = backend
     case.numerics.source_coupling = coupling
     if threads:
@@ -274,15 +277,18 @@ def test_elastic_examples_agree_to_round_off(example, end):
 
 def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaults():
     """soil_half at 11 x 21 to 0.03 s (yielding from 0.017 s), the split
-    coupling, at cfl 0.5.  The two backends differ by their source
-    integration; against the reference backend run with tight source
-    settings (substep limit 0.1, implicit rtol 1e-7) the compiled default is
-    the more accurate.  At cfl 0.75, the default since 2026-12-25, it is not
-    (9.2e-3 against 7.3e-3): the split coupling is the less accurate one
-    there (docs/benchmarks.md, "The default Courant number")."""
+    coupling, at cfl 0.5 and the linear tangential fit, where it was
+    measured.  The two backends differ by their source integration; against
+    the reference backend run with tight source settings (substep limit 0.1,
+    implicit rtol 1e-7) the compiled default is the more accurate.  At the
+    defaults since 2026-12-25 it is not: 9.2e-3 against 7.3e-3 at cfl 0.75,
+    and 6.0e-3 against 3.4e-3 at cfl 0.5 with the quadratic fit on the free
+    side (the reference's error is the one that moves; docs/benchmarks.md,
+    "The default Courant number")."""
     path = ROOT / "examples" / "soil_half.toml"
     coarse = dict(nx=11, ny=21)
-    tight_case = tsph.load_case(path, overrides=["time.cfl=0.5"])
+    pinned = ["time.cfl=0.5", 'numerics.tangential_gradient="linear"']
+    tight_case = tsph.load_case(path, overrides=pinned)
     tight_case.numerics.backend = "reference"
     tight_case.numerics.source_coupling = "split"  # as _run's
     # lambda h <= 0.1: 5.3e-5 of the peak stress from lambda h <= 0.05 here,
@@ -298,8 +304,8 @@ def test_viscoplastic_soil_closer_to_a_tight_reference_than_the_reference_defaul
     finally:
         source.IMPLICIT_RTOL = old
     assert tight.active_fraction > 0.2
-    ref = _run(path, "reference", 0.03, cfl=0.5, **coarse)
-    comp = _run(path, "compiled", 0.03, cfl=0.5, **coarse)
+    ref = _run(path, "reference", 0.03, cfl=0.5, tangential="linear", **coarse)
+    comp = _run(path, "compiled", 0.03, cfl=0.5, tangential="linear", **coarse)
     scale = np.abs(tight.real.stress).max()
     e_ref = np.abs(ref.real.stress - tight.real.stress).max() / scale
     e_comp = np.abs(comp.real.stress - tight.real.stress).max() / scale

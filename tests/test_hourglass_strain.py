@@ -337,19 +337,23 @@ def test_with_the_quadratic_fit_the_control_has_a_lower_poisson_ratio_limit(monk
     assert np.abs(np.linalg.eigvals(step_matrix(sim))).max() > 1 + 1e-4
 
 
-@pytest.mark.parametrize("filter_strength, grows", [(0.1, False), (0.0, True)])
-def test_without_the_filter_the_control_grows(filter_strength, grows):
+@pytest.mark.parametrize("filter_strength, fit, growth", [
+    (0.1, "linear", None), (0.0, "linear", 1e-5), (0.1, "auto", None), (0.0, "auto", 5e-6)])
+def test_without_the_filter_the_control_grows(filter_strength, fit, growth):
     """Why the case file asks for filter_strength >= 0.08: on the free 9 x 9
     square at cfl 0.1 the one-step map with the filter off grows by 1.7e-4
-    a step; with the default 0.1 it stays at 1 + 9e-8."""
+    a step with the linear tangential fit, and by 9.7e-6 with the default's
+    quadratic fit on the free sides; with the default filter it stays at
+    1 + 9e-8."""
     from tsph_core.case import StabilityWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StabilityWarning)
         case = elastic_case(2, boundary_set("free", 2), n=9, cfl=0.1, force=True,
-                            hourglass_strain=KAPPA, filter_strength=filter_strength)
+                            hourglass_strain=KAPPA, filter_strength=filter_strength,
+                            tangential_gradient=fit)
     radius = np.abs(np.linalg.eigvals(step_matrix(tsph.Simulation(case)))).max()
-    assert (radius > 1 + 1e-5) if grows else (radius < 1 + 1e-6), radius
+    assert (radius > 1 + growth) if growth else (radius < 1 + 1e-6), radius
 
 
 def test_below_h_factor_1_the_control_grows():

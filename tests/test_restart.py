@@ -121,6 +121,20 @@ def test_a_restart_stepped_by_another_predictor_exits_2(tmp_path, capsys):
     assert not (tmp_path / "other.nc").exists()
 
 
+def test_a_restart_stepped_with_another_tangential_fit_exits_2(tmp_path, capsys):
+    """A result stepped with the linear tangential fit (the default until
+    2026-12-25, or an explicit "linear") is another scheme than this run's
+    quadratic fit on the free side ("auto" resolved to "free"): refused."""
+    out = _short_result_with(tmp_path, "tangential_gradient", "free", "linear")
+    capsys.readouterr()
+    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+                 str(out), "--set", "time.end=0.002"]) == 2
+    err = capsys.readouterr().err
+    assert ("stepped with the 'linear' tangential fit, and this run would use 'free' "
+            "(numerics.tangential_gradient)") in err, err
+    assert not (tmp_path / "other.nc").exists()
+
+
 def test_a_restart_without_a_complete_snapshot_exits_2(tmp_path, capsys):
     """A kill inside the restart group's write leaves it without its
     step_count marker: refused, not read half-written."""

@@ -114,10 +114,70 @@ def test_only_the_free_tangential_velocity_rows_change():
     assert y.min() == pytest.approx(h) and y.max() == pytest.approx(1.0 - h)
 
 
+def _changed_rows(a_closures, b_closures):
+    """``{component: [rows]}`` where two closure lists' weights differ."""
+    changed = {}
+    for a, b in zip(a_closures, b_closures):
+        assert np.array_equal(a.rows, b.rows) and np.array_equal(a.known, b.known)
+        for r, row in enumerate(a.rows):
+            ga = a.operator.grad[a.operator.indptr[r]:a.operator.indptr[r + 1]]
+            gb = b.operator.grad[b.operator.indptr[r]:b.operator.indptr[r + 1]]
+            if ga.shape != gb.shape or not np.array_equal(ga, gb):
+                changed.setdefault(a.component, []).append(int(row))
+    return changed
+
+
+def test_the_default_fits_the_free_side_only():
+    """"auto" resolves to "free": the quadratic fit on the sides that
+    prescribe no velocity, here the half sample's free side x = 0.5 and not
+    its symmetry plane x = 0 (39 rows of the v_y closure); the explicit
+    "quadratic" row for row there."""
+    sim, linear = _closures("linear")
+    _, free = _closures("free")
+    _, quadratic = _closures("quadratic")
+    assert sim.tangential_fit == "free"
+    changed = _changed_rows(linear, free)
+    assert list(changed) == [1]
+    x = sim.real.x[changed[1], 0]
+    assert np.allclose(x, 0.5) and len(x) == 39
+    same = {k: v for k, v in _changed_rows(quadratic, free).items()}
+    assert list(same) == [1] and np.allclose(sim.real.x[same[1], 0], 0.0)  # symmetry rows only
+    # the simulation's boundary is the one compiled with "free"
+    for a, b in zip(sim.boundary.closures, free):
+        assert np.array_equal(a.operator.grad, b.operator.grad)
+
+
+@pytest.mark.parametrize("edit, fit", [
+    ({}, "free"),
+    ({"numerics": {"tangential_gradient": "linear"}}, "linear"),
+    ({"numerics": {"h_factor": 0.9}}, "linear"),
+    ({"numerics": {"free_side": "follow"}}, "linear"),
+    ({"numerics": {"hourglass": 0.5}}, "linear"),
+    ({"numerics": {"boundary_closure": False}}, "linear"),
+    # plane strain nu 0.44: D_xy / D_xx 0.786, the measured bound; 0.45 above it
+    ({"geometry": {"hypothesis": "plane_strain"}, "material": {"nu": 0.44}}, "free"),
+    ({"geometry": {"hypothesis": "plane_strain"}, "material": {"nu": 0.45}}, "linear"),
+])
+def test_auto_takes_the_quadratic_fit_where_it_is_measured(edit, fit):
+    data = tsph.load_case(EXAMPLES / "soil_elastic.toml").model_dump(by_alias=True)
+    for table, keys in edit.items():
+        data[table].update(keys)
+    if data["numerics"]["hourglass"] or data["numerics"]["free_side"] == "follow":
+        data["numerics"]["hourglass_strain"] = 0.0
+    assert tsph.Case.model_validate(data).tangential_fit == fit
+
+
+def test_auto_keeps_the_linear_fit_without_a_free_side():
+    """A bar, and the plane wave's strip, whose four sides all prescribe a
+    velocity, have no side for the fit."""
+    for example in ("bar_pulse.toml", "plane_wave.toml"):
+        assert tsph.load_case(EXAMPLES / example).tangential_fit == "linear"
+
+
 def test_a_free_component_gets_a_closure_of_its_own():
     """Where no side prescribes the tangential component (every side free),
     the option adds a closure with no known data, on the particles it fits."""
-    sim = tsph.Simulation(elastic_case(2, boundary_set("free", 2)))
+    sim = tsph.Simulation(elastic_case(2, boundary_set("free", 2), tangential_gradient="linear"))
     assert sim.boundary.closures == [] or all(c.component >= 2 for c in sim.boundary.closures)
     quadratic = bd.compile_boundary(sim.scene, {}, "quadratic").closures
     added = [c for c in quadratic if c.component < 2]

@@ -143,7 +143,12 @@ def compile_boundary(
     Components missing from a side, and sides missing from ``specs``, are
     traction-free.  Raises ``ValueError`` for an unknown side or a component
     that is prescribed twice on one side.  ``tangential`` is
-    ``[numerics] tangential_gradient`` (:func:`tangential_closures`).
+    ``[numerics] tangential_gradient`` as resolved
+    (:attr:`tsph_core.case.Case.tangential_fit`): "linear", "quadratic"
+    (:func:`tangential_closures` on every side whose tangential velocity is
+    not prescribed) or "free" (the same on the sides that prescribe no
+    velocity component, the free and loaded ones; a symmetry side keeps the
+    linear fit).
     """
     dim = scene.dim
     axes = list(AXES)[:dim]
@@ -178,6 +183,12 @@ def compile_boundary(
     closures = build_closures(scene, velocity, traction)
     if tangential == "quadratic":
         closures = tangential_closures(scene, velocity, closures)
+    elif tangential == "free":
+        held = {vc.side for vc in velocity}
+        closures = tangential_closures(scene, velocity, closures,
+                                       sides=[n for n in scene.sides if n not in held])
+    elif tangential != "linear":
+        raise ValueError(f"unknown tangential gradient {tangential!r}")
     return BoundaryConditions(velocity, traction, sides, closures)
 
 
@@ -299,7 +310,7 @@ def _quadratic_fit(x: np.ndarray, sources: np.ndarray, volumes: np.ndarray,
 
 
 def tangential_closures(scene: Scene, velocity, closures: list[Closure],
-                        whole: bool = True) -> list[Closure]:
+                        whole: bool = True, sides=None) -> list[Closure]:
     """``[numerics] tangential_gradient = "quadratic"``: at the particles of
     every 2D side whose tangential velocity is not prescribed (free,
     symmetry and traction sides), the step-2 gradient of the tangential
@@ -315,7 +326,8 @@ def tangential_closures(scene: Scene, velocity, closures: list[Closure],
     added (and there is no corner fit).  Both backends
     read the closures, so neither needs code of its own for this.  A
     particle where some side prescribes the tangential component (a corner)
-    keeps its fit; ``whole`` is :func:`tangential_fit`'s."""
+    keeps its fit; ``whole`` is :func:`tangential_fit`'s.  ``sides``: the
+    names of the sides that take the fit (None: every side)."""
     if scene.dim != 2:
         return closures
     prescribed = {(vc.side, vc.component) for vc in velocity}
@@ -325,7 +337,7 @@ def tangential_closures(scene: Scene, velocity, closures: list[Closure],
     for side, idx in scene.sides.items():
         axis = int(np.flatnonzero(np.array(NORMALS[side][:2]))[0])
         t = 1 - axis
-        if (side, t) in prescribed:
+        if (side, t) in prescribed or (sides is not None and side not in sides):
             continue
         for k, i in enumerate(idx):
             if (int(i), t) in held:

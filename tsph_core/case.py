@@ -259,11 +259,11 @@ class Numerics(_Strict):
         "2D only, not with the hourglass control, and for D_xy / D_xx <= 0.35 (nu <= 0.35 in "
         "plane stress, nu <= 0.259 in plane strain), above which it grows",
     )
-    tangential_gradient: Literal["linear", "quadratic"] = Field(
-        default="linear",
+    tangential_gradient: Literal["auto", "linear", "quadratic"] = Field(
+        default="auto",
         description="step 2's gradient of the tangential velocity at the particles of a "
         "side whose tangential velocity is not prescribed (free, symmetry and traction "
-        "sides): 'linear' (default), the linear-consistent one-sided fit, first order there "
+        "sides): 'linear', the linear-consistent one-sided fit, first order there "
         "in the tangential derivative, so that the tangential stress on a free side "
         "converges at first order; 'quadratic', a quadratic-consistent fit over the virtual "
         "particles within 3h where that stencil is whole (three spacings or more from a "
@@ -273,7 +273,12 @@ class Numerics(_Strict):
         "issue 9's acceptance 3 then holds from 41 x 81 to 81 x 161 (sigma_yy 2.18 instead "
         "of 1.41, v_y far from the corners 1.74 instead of 1.59; docs/numerics.md, \"The free "
         "side's tangential derivative\"); "
-        "2D only, with the boundary closure",
+        "2D only, with the boundary closure. 'auto' (default): the quadratic fit on the "
+        "sides that prescribe no velocity (free and loaded sides; a symmetry side keeps the "
+        "linear one, where the quadratic fit bent a plane wave's uniaxial strain) on a 2D "
+        "lattice with the boundary closure, h_factor 1, free_side = 'momentum', no hourglass "
+        "control and D_xy / D_xx <= 0.786 (plane strain nu <= 0.44), where it is measured "
+        "stable, and the linear fit otherwise",
     )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
@@ -570,6 +575,27 @@ class Case(_Strict):
         return 0.0 if k == "auto" else float(k)
 
     @property
+    def tangential_fit(self) -> str:
+        """``[numerics] tangential_gradient`` as this case runs it
+        (:func:`tsph_core.boundary.compile_boundary`): "linear" and
+        "quadratic" as given; "auto" resolved to "free", the quadratic fit on
+        the sides that prescribe no velocity component, on a 2D lattice that
+        has such a side, with the boundary closure, h_factor 1, free_side
+        "momentum", no hourglass control and ``D_xy / D_xx <=``
+        :data:`STRAIN_QUADRATIC_RATIO_MAX` (where the fit is measured stable
+        with and without the hourglass-strain control), and to "linear"
+        otherwise."""
+        n = self.numerics
+        if n.tangential_gradient != "auto":
+            return n.tangential_gradient
+        held = {b.side for b in self.boundary if b.velocity}
+        on = (self.geometry.kind != "bar" and n.boundary_closure
+              and bool({"left", "right", "bottom", "top"} - held)
+              and abs(n.h_factor - 1.0) <= 1e-12 and n.free_side == "momentum"
+              and not n.hourglass and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX)
+        return "free" if on else "linear"
+
+    @property
     def strain_kappa(self) -> float:
         """The hourglass-strain control's kappa this case runs with:
         ``[numerics] hourglass_strain``, "auto" resolved to 0.3 for a model
@@ -587,7 +613,7 @@ class Case(_Strict):
         on = (self.geometry.kind != "bar" and not self._model.has_source
               and abs(n.h_factor - 1.0) <= 1e-12 and n.filter_strength >= STRAIN_FILTER_MIN
               and self._coupling_ratio() <= (STRAIN_QUADRATIC_RATIO_MAX
-                                             if n.tangential_gradient == "quadratic"
+                                             if self.tangential_fit != "linear"
                                              else STRAIN_RATIO_MAX)
               and not n.hourglass
               and n.free_side == "momentum"

@@ -311,8 +311,9 @@ def _numerics_line(num, sim) -> str:
         parts.append(f"hourglass strain {resolved('hourglass_strain', f'{sim.hourglass_strain:g}')}")
     if num.free_side != "momentum":
         parts.append(f"free side {num.free_side}")
-    if num.tangential_gradient != "linear":
-        parts.append(f"tangential gradient {num.tangential_gradient}")
+    fit = {"free": "quadratic on the free sides"}.get(sim.tangential_fit, sim.tangential_fit)
+    if fit != "linear" or num.tangential_gradient == "auto":
+        parts.append(f"tangential gradient {resolved('tangential_gradient', fit)}")
     if not num.boundary_closure:
         parts.append("boundary closure off")
     if num.backend == "compiled":

@@ -347,6 +347,9 @@ class Recorder:
             "source_coupling": sim.source_coupling,
             # step 1's predictor in use ([numerics] predictor with "auto" resolved)
             "predictor": sim.predictor,
+            # step 2's tangential fit ([numerics] tangential_gradient with "auto"
+            # resolved: "free" is the quadratic fit on the sides with no velocity)
+            "tangential_gradient": sim.tangential_fit,
             "start_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "end_time": "",
             "Conventions": "CF-1.10",

@@ -159,7 +159,10 @@ class Simulation:
             for kind in ("velocity", "traction"):
                 for comp, load in getattr(b, kind).items():
                     side[kind][comp] = build_load(load)
-        self.boundary = compile_boundary(self.scene, specs, num.tangential_gradient)
+        #: step 2's tangential fit on the sides, ``[numerics] tangential_gradient``
+        #: with "auto" resolved (:attr:`tsph_core.case.Case.tangential_fit`)
+        self.tangential_fit = case.tangential_fit
+        self.boundary = compile_boundary(self.scene, specs, self.tangential_fit)
         self.wave_speed = wave_speed(p.E, p.nu, p.density, dim, self.hypothesis)
         #: number of steps to reach time.end exactly with a uniform dt <= the requested one
         self.n_steps, self.dt = case.steps()
@@ -414,6 +417,13 @@ class Simulation:
             raise ValueError(f"--restart {path}: it was stepped with the "
                              f"{nc.getncattr('predictor')!r} step-1 predictor, and this run "
                              f"would use {self.predictor!r} (numerics.predictor)")
+        # likewise another tangential fit (files before the key: the linear one)
+        theirs_fit = (nc.getncattr("tangential_gradient")
+                      if "tangential_gradient" in nc.ncattrs() else "linear")
+        if theirs_fit != self.tangential_fit:
+            raise ValueError(f"--restart {path}: it was stepped with the {theirs_fit!r} "
+                             f"tangential fit, and this run would use {self.tangential_fit!r} "
+                             "(numerics.tangential_gradient)")
         # the same case under another version of the model is other physics
         ours_v = str(getattr(self.model, "version", "unknown"))
         theirs_v = nc.getncattr("model_version") if "model_version" in nc.ncattrs() else "?"
