@@ -115,11 +115,11 @@ def main() -> None:
     a = ap.parse_args()
     rep = Report()
     rep(f"# {datetime.datetime.now().isoformat(timespec='seconds')}, "
-             f"{platform.node()}: the default Courant number, cfl {', '.join(map(str, CFLS))}")
+        f"{platform.node()}: the default Courant number, cfl {', '.join(map(str, CFLS))}")
     res: dict = {"cfls": CFLS, "main_job": {}, "viscoplastic": {}, "elastic": {}}
 
     rep("\nmain job (soil_full.toml to 0.1 s): solver loop [s], rounds in turn; "
-             "balance; band inclinations [deg]; peak ebar_vp")
+        "balance; band inclinations [deg]; peak ebar_vp")
     loops = {c: [] for c in CFLS}
     for _ in range(a.rounds):
         for c in CFLS:
@@ -129,16 +129,16 @@ def main() -> None:
     for c in CFLS:
         r = res["main_job"][str(c)]
         rep(f"  cfl {c:<4} {r['steps']:5d} steps  loop "
-                 + " ".join(f"{t:.3f}" for t in r["loop_s"])
-                 + f"  best / best at 0.5 {min(r['loop_s']) / min(loops[0.5]):.2f}"
-                 + f"  balance {r['balance']:.4f}  "
-                 + " / ".join(f"{i:.1f}" for i in r["inclination_deg"]) + "  "
-                 + " / ".join(f"{p:.3f}" for p in r["peak_ebar"]))
+            + " ".join(f"{t:.3f}" for t in r["loop_s"])
+            + f"  best / best at 0.5 {min(r['loop_s']) / min(loops[0.5]):.2f}"
+            + f"  balance {r['balance']:.4f}  "
+            + " / ".join(f"{i:.1f}" for i in r["inclination_deg"]) + "  "
+            + " / ".join(f"{p:.3f}" for p in r["peak_ebar"]))
 
     for gamma in (2.0, 20.0):
         rep(f"\nsoil_half, gamma = {gamma:g} 1/s, 21 x 41, 0.1 s, against FE 20 x 40: "
-                 "inclination [deg]; axis crossing [m]; band-mean ebar_vp (FE in brackets); "
-                 "sigma_yy error at the probes [%]; balance; wall [s]")
+            "inclination [deg]; axis crossing [m]; band-mean ebar_vp (FE in brackets); "
+            "sigma_yy error at the probes [%]; balance; wall [s]")
         for c in CFLS:
             r = viscoplastic(gamma, c)
             res["viscoplastic"][f"{gamma:g}/{c}"] = r
@@ -148,18 +148,18 @@ def main() -> None:
     fe = fr.fo.run(0.5, 1.0, 40, 80, boundary=fr.fe_boundary(), t_out=fr.TIMES,
                    density=2000.0, E=8e7, nu=0.3)
     rep(f"\nelastic half sample against FE 40 x 80 ({time.perf_counter() - t0:.0f} s): "
-             "u_x over FE at rows 1-5 above the fixed corner; relative RMS errors")
+        "u_x over FE at rows 1-5 above the fixed corner; relative RMS errors")
     rep(f"  {'lattice':8} {'cfl':>4} {'t':>4}  {'rows 1-5':29} {'ux all':>7} {'ux far':>7} "
-             f"{'vy all':>8} {'vy far':>8} {'syy off':>8} balance")
+        f"{'vy all':>8} {'vy far':>8} {'syy off':>8} balance")
     for nx in (21, 41):
         for c in CFLS:
             rows = elastic(fe, nx, c)
             res["elastic"][f"{nx}/{c}"] = rows
             for r in rows:
                 rep(f"  {r['lattice']:8} {c:4} {r['t']:4}  "
-                         + " ".join(f"{v:5.3f}" for v in r["rows_1_5"])
-                         + f" {r['ux_all']:7.4f} {r['ux_far']:7.4f} {r['vy_all']:8.5f} "
-                         f"{r['vy_far']:8.5f} {r['syy_off']:8.5f} {r['balance']:.4f}")
+                    + " ".join(f"{v:5.3f}" for v in r["rows_1_5"])
+                    + f" {r['ux_all']:7.4f} {r['ux_far']:7.4f} {r['vy_all']:8.5f} "
+                    f"{r['vy_far']:8.5f} {r['syy_off']:8.5f} {r['balance']:.4f}")
     rep.write(OUT / "default_cfl.txt")
     (OUT / "default_cfl.json").write_text(json.dumps(res, indent=1))
 

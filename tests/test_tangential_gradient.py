@@ -91,29 +91,6 @@ def test_the_corner_fit_is_exact_on_quadratics_with_the_prescribed_data():
                                                      abs=1e-9)
 
 
-def test_only_the_free_tangential_velocity_rows_change():
-    """The option replaces the tangential velocity's rows on the free side
-    (x = 0.5) and on the symmetry plane (x = 0), every particle but the two
-    corners (whose v_y the fixed and loaded sides prescribe): 2 x 39 rows
-    of the v_y closure, nothing else."""
-    sim, linear = _closures("linear")
-    _, quadratic = _closures("quadratic")
-    assert [c.component for c in linear] == [c.component for c in quadratic]
-    changed = {}
-    for a, b in zip(linear, quadratic):
-        assert np.array_equal(a.rows, b.rows) and np.array_equal(a.known, b.known)
-        for r, row in enumerate(a.rows):
-            ga = a.operator.grad[a.operator.indptr[r]:a.operator.indptr[r + 1]]
-            gb = b.operator.grad[b.operator.indptr[r]:b.operator.indptr[r + 1]]
-            if ga.shape != gb.shape or not np.array_equal(ga, gb):
-                changed.setdefault(a.component, []).append(int(row))
-    assert list(changed) == [1]  # v_y
-    x, y = sim.real.x[changed[1]].T
-    assert np.all(np.isclose(x, 0.5) | np.isclose(x, 0.0)) and len(x) == 78
-    h = sim.scene.spacing
-    assert y.min() == pytest.approx(h) and y.max() == pytest.approx(1.0 - h)
-
-
 def _changed_rows(a_closures, b_closures):
     """``{component: [rows]}`` where two closure lists' weights differ."""
     changed = {}
@@ -125,6 +102,22 @@ def _changed_rows(a_closures, b_closures):
             if ga.shape != gb.shape or not np.array_equal(ga, gb):
                 changed.setdefault(a.component, []).append(int(row))
     return changed
+
+
+def test_only_the_free_tangential_velocity_rows_change():
+    """The option replaces the tangential velocity's rows on the free side
+    (x = 0.5) and on the symmetry plane (x = 0), every particle but the two
+    corners (whose v_y the fixed and loaded sides prescribe): 2 x 39 rows
+    of the v_y closure, nothing else."""
+    sim, linear = _closures("linear")
+    _, quadratic = _closures("quadratic")
+    assert [c.component for c in linear] == [c.component for c in quadratic]
+    changed = _changed_rows(linear, quadratic)
+    assert list(changed) == [1]  # v_y
+    x, y = sim.real.x[changed[1]].T
+    assert np.all(np.isclose(x, 0.5) | np.isclose(x, 0.0)) and len(x) == 78
+    h = sim.scene.spacing
+    assert y.min() == pytest.approx(h) and y.max() == pytest.approx(1.0 - h)
 
 
 def test_the_default_fits_the_free_side_only():
