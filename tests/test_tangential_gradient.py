@@ -133,7 +133,7 @@ def test_the_default_fits_the_free_side_only():
     assert list(changed) == [1]
     x = sim.real.x[changed[1], 0]
     assert np.allclose(x, 0.5) and len(x) == 39
-    same = {k: v for k, v in _changed_rows(quadratic, free).items()}
+    same = _changed_rows(quadratic, free)
     assert list(same) == [1] and np.allclose(sim.real.x[same[1], 0], 0.0)  # symmetry rows only
     # the simulation's boundary is the one compiled with "free"
     for a, b in zip(sim.boundary.closures, free):
@@ -155,8 +155,6 @@ def test_auto_takes_the_quadratic_fit_where_it_is_measured(edit, fit):
     data = tsph.load_case(EXAMPLES / "soil_elastic.toml").model_dump(by_alias=True)
     for table, keys in edit.items():
         data[table].update(keys)
-    if data["numerics"]["hourglass"] or data["numerics"]["free_side"] == "follow":
-        data["numerics"]["hourglass_strain"] = 0.0
     assert tsph.Case.model_validate(data).tangential_fit == fit
 
 

@@ -48,6 +48,10 @@ STABLE_CFL = CFL_RANGE[1]
 #: the main job takes two thirds of the steps; 0.75
 #: stays below the accepted 0.9 and below 0.79, where ``hourglass = 1`` ends
 DEFAULT_CFL = 0.75
+#: the sides of a bar and of a rectangle, as tsph_core.scene.SIDES names them
+#: (not imported from there: the scene module loads numba, which validating a
+#: case file does not need)
+CASE_SIDES = {1: ("left", "right"), 2: ("left", "right", "bottom", "top")}
 #: accepted range of ``numerics.h_factor`` outside ``force``: 1.2 grows in 1D
 #: at cfl 0.1-0.3, 1.5 for every cfl (docs/stability.md)
 H_FACTOR_RANGE = (0.8, 1.0)
@@ -405,7 +409,7 @@ class Case(_Strict):
             raise ValueError(f"material.model: {exc}") from None
         self._model = cls
         bar = self.geometry.kind == "bar"
-        sides = ("left", "right") if bar else ("left", "right", "bottom", "top")
+        sides = CASE_SIDES[1 if bar else 2]
         lateral = self.hypothesis == "uniaxial_strain"
         if bar and (self.initial.stress.xy or (self.initial.stress.yy and not lateral)):
             raise ValueError("initial.stress: a bar has only the component xx (and yy, the "
@@ -590,7 +594,7 @@ class Case(_Strict):
             return n.tangential_gradient
         held = {b.side for b in self.boundary if b.velocity}
         on = (self.geometry.kind != "bar" and n.boundary_closure
-              and bool({"left", "right", "bottom", "top"} - held)
+              and bool(set(CASE_SIDES[2]) - held)
               and abs(n.h_factor - 1.0) <= 1e-12 and n.free_side == "momentum"
               and not n.hourglass and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX)
         return "free" if on else "linear"
