@@ -131,12 +131,13 @@ def test_the_compiled_phase_is_the_numpy_formula(ns, gated):
 
 
 @pytest.mark.parametrize("example, end, gate", [("soil_elastic.toml", 0.05, False),
-                                                 ("soil_half.toml", 0.03, True)])
+                                                 ("soil_half.toml", 0.022, True)])
 def test_the_shipped_control_is_the_studied_variant(example, end, gate):
     """The control as tsph_core ships it, on the reference backend, against
     the subclass of benchmarks/hourglass_strain.py that measured it (its
     ``CELL`` variant; gated for the viscoplastic soil, which yields from
-    0.017 s): the docs' measurements are the shipped control's."""
+    0.017 s, 82 % of it by 0.022 s): the docs' measurements are the shipped
+    control's."""
     import hourglass_strain as study
 
     over = ["geometry.nx=11", "geometry.ny=21", f"time.end={end}",
@@ -151,7 +152,7 @@ def test_the_shipped_control_is_the_studied_variant(example, end, gate):
     with study.stress_filter(mode, variant):
         variant.step(shipped.step_count)
     if gate:
-        assert shipped.active_fraction > 0.01  # the gate has something to do
+        assert shipped.active_fraction > 0.5  # the gate has something to do
     for x, y in ((shipped.real.stress, variant.real.stress),
                  (shipped.displacement, variant.displacement)):
         assert np.abs(x - y).max() <= 1e-12 * np.abs(x).max()
