@@ -6,7 +6,8 @@ C^2-smoothly to 1 m/s by 0.05 s, then held at that speed), 21 x 41, to
 nodes include every particle).  For the default filter and the filter off,
 for the closed step-1 predictor (the default) and the seed's, and for the
 hourglass-strain control (``[numerics] hourglass_strain = 0.3``), alone and
-with ``tangential_gradient = "quadratic"``: u_x at the first particle above
+with ``tangential_gradient = "quadratic"``, and the defaults ("auto", marked
+(a) with what they resolve to): u_x at the first particle above
 the fixed corner, (0.5, h), tsph / FE, at t = 0.02, 0.03, 0.05 and 0.1 ...
 0.6 s; the largest |tsph / FE - 1| over the first five
 free-side particles above the fixed corner and below the loaded one; and
@@ -37,7 +38,11 @@ TIMES = (0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 VARIANTS = [("closed", 0.1, 0.0, "linear"), ("closed", 0.0, 0.0, "linear"),
             ("seed", 0.1, 0.0, "linear"), ("seed", 0.0, 0.0, "linear"),
             ("closed", 0.1, 0.3, "linear"), ("closed", 0.0, 0.3, "linear"),
-            ("closed", 0.1, 0.3, "quadratic"), ("closed", 0.0, 0.3, "quadratic")]
+            ("closed", 0.1, 0.3, "quadratic"), ("closed", 0.0, 0.3, "quadratic"),
+            # the defaults, with the default filter and with it off: "auto" runs
+            # the control in both, with the free-side fit at the default filter
+            # and the linear one with the filter off
+            ("closed", 0.1, "auto", "auto"), ("closed", 0.0, "auto", "auto")]
 
 
 def track(sim, fe, times) -> list[dict]:
@@ -77,6 +82,7 @@ def run(nx: int, fe_elements: int) -> dict:
         rows = track(tsph.Simulation(case), fe, TIMES)
         out["runs"].append({"predictor": predictor, "filter_strength": strength,
                             "hourglass_strain": kappa, "tangential_gradient": tangential,
+                            "resolved": [case.strain_kappa, case.tangential_fit],
                             "rows": rows})
     return out
 
@@ -93,9 +99,12 @@ def table(res: dict) -> str:
     for r in res["runs"]:
         cells = " ".join(f"{row['ratio_h']:>6.2f} ({row['worst_of_ten']:>4.2f})"
                          for row in r["rows"])
+        kappa, fit = r.get("hourglass_strain", 0.0), r.get("tangential_gradient", "linear")
+        if "resolved" in r and (kappa, fit) == ("auto", "auto"):
+            kappa, fit = f"{r['resolved'][0]:g}(a)", f"{r['resolved'][1]}(a)"
         lines.append(f"{r['predictor']:>9} {r['filter_strength']:>6g} "
-                     f"{r.get('hourglass_strain', 0.0):>9g} "
-                     f"{r.get('tangential_gradient', 'linear'):>10} {cells} "
+                     f"{kappa:>9} "
+                     f"{fit:>10} {cells} "
                      f"{r['rows'][-1]['spurious_to_strain']:>9.3g}")
     fe_mm = " ".join(f"{row['ux_h_fe_mm']:>13.3g}" for row in res["runs"][0]["rows"])
     lines.append(f"{'FE u_x(0.5, h) [mm]':>27} {fe_mm}")

@@ -244,10 +244,15 @@ class HourglassStrainIntegrator(integrator.TaylorIntegrator):
 def _simulation(case, kappa, filter_on, beta=0.0, gate=False):
     data = case.model_dump(by_alias=True)
     data["numerics"]["backend"] = "reference"
-    data["numerics"]["hourglass_strain"] = 0.0  # the subclass installs the variant
     if filter_on is None:
         data["numerics"]["filter_strength"] = 0.0
-    return HourglassStrainIntegrator.install(tsph.Simulation(tsph.Case.model_validate(data)),
+    # the tangential fit the case runs with the control on: "auto" resolves
+    # it from the control (Case.tangential_fit), which the subclass installs
+    data["numerics"]["hourglass_strain"] = kappa
+    fit = tsph.Case.model_validate(data, context={"force": True}).tangential_fit
+    data["numerics"]["hourglass_strain"] = 0.0  # the subclass installs the variant
+    pinned = type("PinnedFitCase", (tsph.Case,), {"tangential_fit": property(lambda self: fit)})
+    return HourglassStrainIntegrator.install(tsph.Simulation(pinned.model_validate(data)),
                                              kappa, beta, gate)
 
 

@@ -7,6 +7,8 @@ spurious-mode energy does not flag the FE solution.  What does not hold yet
 (the free-side column next to the corners, issue 9 acceptance 1) is in
 docs/numerics.md with its numbers.
 """
+import functools
+
 import numpy as np
 import pytest
 
@@ -176,33 +178,38 @@ def test_the_hourglass_strain_control_holds_the_free_column(pair):
     assert abs(sim.balance() - 1) < 3e-3
 
 
+@functools.cache
+def _fe_every_0_02_s(end):
+    times = tuple(np.round(np.arange(0.06, end + 1e-9, 0.02), 3))
+    return times, fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=times, **MAT)
+
+
 def _first_row_against_fe(end, filter_strength):
     """tsph / FE for u_x at (0.5, h) and (0.5, 1 - h), 21 x 41, every 0.02 s
-    from 0.06 s (the load's ramp ends at 0.05 s) to ``end``, with the
-    hourglass-strain control (benchmarks/corner_growth.py measures it to
-    0.6 s against FE 40 x 80)."""
+    from 0.06 s (the load's ramp ends at 0.05 s) to ``end``, at the defaults
+    but for the filter: "auto" runs the hourglass-strain control with the
+    filter off too (benchmarks/corner_growth.py measures it to 0.6 s
+    against FE 40 x 80)."""
     from corner_growth import track
 
-    times = tuple(np.round(np.arange(0.06, end + 1e-9, 0.02), 3))
-    fe = fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=times, **MAT)
+    times, fe = _fe_every_0_02_s(end)
     case = tsph_case("soil_elastic.toml", 21, end)
-    case.numerics.hourglass_strain = 0.3
     case.numerics.filter_strength = filter_strength
+    assert case.strain_kappa == 0.3
+    assert case.tangential_fit == ("free" if filter_strength else "linear")
     rows = track(tsph.Simulation(case), fe, times)
     return np.array([(r["ratio_h"], r["ratio_1_minus_h"]) for r in rows])
 
 
-@pytest.mark.parametrize("filter_strength", [
-    0.1, pytest.param(0.0, marks=pytest.mark.stress)])  # with no filter (forced): -m stress
+@pytest.mark.parametrize("filter_strength", [0.1, 0.0])
 def test_the_controlled_first_row_does_not_grow_to_0_2_s(filter_strength):
     """Issue 9 acceptance 2, reduced for the default suite (the 0.6 s run is
-    the stress test below): with the default filter (and, with -m stress,
-    with none, which the case file refuses without --force), u_x at
+    the stress test below): with the default filter and with none, u_x at
     the particles next to the two corners stays within 30 % of FE once the
-    load's ramp is over.  Measured: 1.259 (1.263 with no filter) at 0.06 s,
-    falling to 1.213 (1.181) at 0.2 s.  During the ramp it is higher, so
-    the acceptance's "throughout" does not hold there: 1.349 (1.358) at
-    0.02 s and 1.294 (1.301) at 0.04 s."""
+    load's ramp is over.  Measured: 1.228 (1.238 with no filter) at 0.06 s,
+    falling to 1.185 (1.164) at 0.2 s.  During the ramp it is higher, so
+    the acceptance's "throughout" does not hold there: 1.33 (1.32) at
+    0.02 s against FE 40 x 80 (benchmarks/results/corner_growth.txt)."""
     ratio = _first_row_against_fe(0.2, filter_strength)
     assert np.all(np.abs(ratio - 1) < 0.3), ratio
     assert ratio[-1].max() <= ratio[0].min()  # it falls in time: no growth
@@ -211,7 +218,7 @@ def test_the_controlled_first_row_does_not_grow_to_0_2_s(filter_strength):
 @pytest.mark.stress
 @pytest.mark.parametrize("filter_strength", [0.1, 0.0])
 def test_the_controlled_first_row_does_not_grow_to_0_6_s(filter_strength):
-    """Acceptance 2 in full: to 0.6 s.  Measured 1.210 (1.133 with no filter)
+    """Acceptance 2 in full: to 0.6 s.  Measured 1.174 (1.118 with no filter)
     at 0.6 s."""
     ratio = _first_row_against_fe(0.6, filter_strength)
     assert np.all(np.abs(ratio - 1) < 0.3), ratio

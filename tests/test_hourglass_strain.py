@@ -241,11 +241,20 @@ def test_auto_runs_the_control_for_an_elastic_lattice_where_it_was_measured():
     assert kappa("soil_elastic.toml", "geometry.hypothesis='plane_strain'") == 0.3
     assert kappa("soil_half.toml") == 0.0        # a source term: the yield moves
     assert kappa("bar_pulse.toml") == 0.0        # 1D
-    for edit in ("numerics.h_factor=0.9", "numerics.filter_strength=0.05",
-                 "numerics.free_side='follow'"):
+    for edit in ("numerics.h_factor=0.9", "numerics.free_side='follow'"):
         assert kappa("soil_elastic.toml", edit) == 0.0, edit
     assert kappa("soil_elastic.toml", "geometry.hypothesis='plane_strain'",
                  "material.nu=0.47") == 0.0      # D_xy / D_xx = 0.887 > 0.852
+    # below filter_strength 0.08, the filter off included, on a held body up
+    # to D_xy / D_xx = 0.786 (plane strain nu 0.44), not to 0.852
+    strain = ("geometry.hypothesis='plane_strain'",)
+    for f in (0.0, 0.05):
+        assert kappa("soil_elastic.toml", f"numerics.filter_strength={f}") == 0.3, f
+        assert kappa("soil_elastic.toml", *strain, "material.nu=0.44",
+                     f"numerics.filter_strength={f}") == 0.3, f
+        assert kappa("soil_elastic.toml", *strain, "material.nu=0.46",
+                     f"numerics.filter_strength={f}") == 0.0, f
+    assert kappa("soil_elastic.toml", *strain, "material.nu=0.46") == 0.3
     assert kappa("soil_elastic.toml", "numerics.hourglass=0.5",
                  "numerics.predictor='seed'") == 0.0
     assert kappa("soil_elastic.toml", "numerics.hourglass_strain=0") == 0.0
@@ -292,8 +301,16 @@ def test_the_case_file_refuses_the_control_where_it_is_not_measured():
             f"numerics.hourglass_strain={KAPPA}"])
     with pytest.raises(ValueError, match="h_factor 1 only"):
         load("numerics.h_factor=0.9")
-    with pytest.raises(ValueError, match="filter_strength >= 0.08"):
-        load("numerics.filter_strength=0.05")
+    # below filter_strength 0.08: on a held body up to plane strain nu 0.44
+    load("numerics.filter_strength=0.05")
+    load("numerics.filter_strength=0", "geometry.hypothesis='plane_strain'", "material.nu=0.44")
+    with pytest.raises(ValueError, match="below filter_strength 0.08"):
+        load("numerics.filter_strength=0", "geometry.hypothesis='plane_strain'", "material.nu=0.46")
+    with pytest.raises(ValueError, match="below filter_strength 0.08.*floating body"):
+        tsph.Case(geometry={"kind": "rectangle", "width": 1.0, "height": 1.0, "nx": 9, "ny": 9},
+                  material={"model": "linear_elastic", "density": 1.0, "E": 1.0, "nu": 0.3},
+                  time={"end": 1.0},
+                  numerics={"hourglass_strain": KAPPA, "filter_strength": 0.05})
 
 
 def test_the_control_is_refused_and_grows_above_its_poisson_ratio_limit(monkeypatch):
@@ -339,13 +356,12 @@ def test_with_the_quadratic_fit_the_control_has_a_lower_poisson_ratio_limit(monk
 
 
 @pytest.mark.parametrize("filter_strength, fit, growth", [
-    (0.1, "linear", None), (0.0, "linear", 1e-5), (0.1, "auto", None), (0.0, "auto", 5e-6)])
-def test_without_the_filter_the_control_grows(filter_strength, fit, growth):
-    """Why the case file asks for filter_strength >= 0.08: on the free 9 x 9
-    square at cfl 0.1 the one-step map with the filter off grows by 1.7e-4
-    a step with the linear tangential fit, and by 9.7e-6 with the default's
-    quadratic fit on the free sides; with the default filter it stays at
-    1 + 9e-8."""
+    (0.1, "linear", None), (0.0, "linear", 1e-4), (0.1, "auto", None), (0.02, "auto", 5e-5)])
+def test_without_the_filter_the_control_grows_on_a_floating_body(filter_strength, fit, growth):
+    """Why the case file asks for filter_strength >= 0.08 on a floating body:
+    on the free 9 x 9 square at cfl 0.1 the one-step map with the filter
+    off grows by 1.7e-4 a step, and at 0.02 by 1.0e-4 ("auto" takes the
+    linear fit below 0.08); with the default filter it stays at 1 + 9e-8."""
     from tsph_core.case import StabilityWarning
 
     with warnings.catch_warnings():
@@ -355,6 +371,29 @@ def test_without_the_filter_the_control_grows(filter_strength, fit, growth):
                             tangential_gradient=fit)
     radius = np.abs(np.linalg.eigvals(step_matrix(tsph.Simulation(case)))).max()
     assert (radius > 1 + growth) if growth else (radius < 1 + 1e-6), radius
+
+
+@pytest.mark.parametrize("bset, hypothesis, cfl", [
+    ("symmetry", "plane_stress", 0.9), ("symmetry", "plane_strain", 0.9),
+    ("base_top", "plane_stress", 0.9), ("fixed", "plane_strain", 0.5)])
+def test_without_the_filter_the_control_holds_a_held_body(bset, hypothesis, cfl):
+    """With the filter off, "auto" runs the control on a held body (with the
+    linear tangential fit), whose one-step map stays at 1 + 1.4e-7 or less
+    (9 x 9, nu 0.3, the three held sets, cfl 0.1-0.9; docs/stability.md,
+    "Without the filter"), where the scheme without the control grows in
+    the symmetry set: by 6.0e-6 a step in plane stress and 5.5e-5 in plane
+    strain at cfl 0.9."""
+    def radius(**numerics):
+        case = elastic_case(2, boundary_set(bset, 2), n=9, cfl=cfl, hypothesis=hypothesis,
+                            filter_strength=0.0, **numerics)
+        sim = tsph.Simulation(case)
+        return sim, np.abs(np.linalg.eigvals(step_matrix(sim))).max()
+
+    sim, controlled = radius()
+    assert sim.hourglass_strain == KAPPA and sim.tangential_fit == "linear"
+    assert controlled < 1 + 1e-6
+    if bset == "symmetry":
+        assert radius(hourglass_strain=0.0)[1] > 1 + 5e-6
 
 
 def test_below_h_factor_1_the_control_grows():

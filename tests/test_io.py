@@ -45,8 +45,14 @@ def test_every_example_passes_check(path, capsys):
     ("soil_elastic.toml", ['numerics.tangential_gradient="quadratic"'],
      "h_factor 1, hourglass strain 0.3 (auto), tangential gradient quadratic"),
     ("soil_elastic.toml", [], "h_factor 1, hourglass strain 0.3 (auto),"),
+    ("soil_elastic.toml", ["numerics.threads=1"],
+     "h_factor 1, hourglass strain 0.3 (auto), tangential gradient quadratic on the free sides "
+     "(auto), 1 thread"),
     ("soil_elastic.toml", ["numerics.hourglass_strain=0", "numerics.threads=1"],
-     "h_factor 1, tangential gradient quadratic on the free sides (auto), 1 thread"),
+     "h_factor 1, tangential gradient linear (auto), 1 thread"),
+    ("soil_elastic.toml", ["numerics.filter_strength=0", "numerics.threads=1"],
+     "filter 0, h_factor 1, hourglass strain 0.3 (auto), tangential gradient linear (auto), "
+     "1 thread"),
     ("soil_elastic.toml", ["numerics.h_factor=0.9", "numerics.threads=1"],
      "h_factor 0.9, tangential gradient linear (auto), 1 thread"),
     ("plane_wave.toml", ["numerics.threads=1"],

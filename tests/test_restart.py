@@ -80,11 +80,11 @@ def test_a_restart_from_another_case_exits_2(tmp_path, capsys):
     assert "--restart" in capsys.readouterr().err
 
 
-def _short_result_with(tmp_path, attribute, recorded, value):
-    """A short soil_half result whose root ``attribute``, checked to be
-    ``recorded``, is then set to ``value``; its path."""
+def _short_result_with(tmp_path, attribute, recorded, value, case=HALF):
+    """A short result of ``case`` (soil_half) whose root ``attribute``,
+    checked to be ``recorded``, is then set to ``value``; its path."""
     out = tmp_path / "short.nc"
-    assert main(["run", str(HALF), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
+    assert main(["run", str(case), "-o", str(out), "--quiet", "--set", "time.end=0.002"]) == 0
     with netCDF4.Dataset(out, "a") as nc:
         assert nc.getncattr(attribute) == recorded
         nc.setncattr(attribute, value)
@@ -123,11 +123,13 @@ def test_a_restart_stepped_by_another_predictor_exits_2(tmp_path, capsys):
 
 def test_a_restart_stepped_with_another_tangential_fit_exits_2(tmp_path, capsys):
     """A result stepped with the linear tangential fit (the default until
-    2026-12-25, or an explicit "linear") is another scheme than this run's
-    quadratic fit on the free side ("auto" resolved to "free"): refused."""
-    out = _short_result_with(tmp_path, "tangential_gradient", "free", "linear")
+    2026-12-25, or an explicit "linear") is another scheme than this
+    elastic run's quadratic fit on the free side ("auto" resolved to
+    "free"): refused."""
+    elastic = HALF.with_name("soil_elastic.toml")
+    out = _short_result_with(tmp_path, "tangential_gradient", "free", "linear", elastic)
     capsys.readouterr()
-    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+    assert main(["run", str(elastic), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
                  str(out), "--set", "time.end=0.002"]) == 2
     err = capsys.readouterr().err
     assert ("stepped with the 'linear' tangential fit, and this run would use 'free' "

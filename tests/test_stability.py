@@ -91,10 +91,14 @@ def test_checkerboard_does_not_grow(rng):
 
 
 def test_checkerboard_is_a_neutral_mode_without_the_filter():
-    """Control for the test above: with the filter off the mode is not damped
-    in the interior, so the damping measured there is the filter's doing."""
+    """Control for the test above (which runs without the hourglass-strain
+    control: a floating body): with the filter off the mode is not damped
+    in the interior, so the damping measured there is the filter's doing.
+    The control is off here too ("auto" runs it on this held body, with the
+    filter off as well)."""
     n = 13
-    sim = tsph.Simulation(elastic_case(2, boundary_set("fixed", 2), n=n, filter_strength=0.0))
+    sim = tsph.Simulation(elastic_case(2, boundary_set("fixed", 2), n=n, filter_strength=0.0,
+                                       hourglass_strain=0.0))
     cb = energy.checkerboard(n, n)
     sim.real.velocity[:] = 1e-3 * cb[:, None]
     sim.boundary.impose(0.0, sim.real.velocity, sim.real.stress)

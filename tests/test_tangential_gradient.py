@@ -150,6 +150,16 @@ def test_the_default_fits_the_free_side_only():
     # plane strain nu 0.44: D_xy / D_xx 0.786, the measured bound; 0.45 above it
     ({"geometry": {"hypothesis": "plane_strain"}, "material": {"nu": 0.44}}, "free"),
     ({"geometry": {"hypothesis": "plane_strain"}, "material": {"nu": 0.45}}, "linear"),
+    # not without the control, which runs for a model without a source
+    # term, nor below filter_strength 0.08 (docs/stability.md, "The free-side fit")
+    ({"numerics": {"hourglass_strain": 0.0}}, "linear"),
+    ({"numerics": {"hourglass_strain": 0.3}}, "free"),
+    ({"material": {"model": "perzyna_cam_clay", **{
+        k: v for k, v in tsph.load_case(EXAMPLES / "soil_half.toml").material.model_dump(
+            by_alias=True).items() if k != "model"}}}, "linear"),
+    ({"numerics": {"filter_strength": 0.05}}, "linear"),
+    ({"numerics": {"filter_strength": 0.0}}, "linear"),
+    ({"numerics": {"filter_strength": 0.08}}, "free"),
 ])
 def test_auto_takes_the_quadratic_fit_where_it_is_measured(edit, fit):
     data = tsph.load_case(EXAMPLES / "soil_elastic.toml").model_dump(by_alias=True)

@@ -163,10 +163,13 @@ STRAIN_QUADRATIC_RATIO_MAX = 0.786
 STRAIN_CFL_MAX = 0.9
 
 #: the smallest ``filter_strength`` with which ``hourglass_strain`` was
-#: measured stable: at 0.08 the maps of the four boundary sets, both
-#: hypotheses, cfl 0.1-0.9, are at 1 + 6.7e-7 or less; at 0.05 the free set
-#: grows by 2.2e-5 a step at cfl 0.1, at 0.02 by 1.0e-4, with the filter off
-#: by 1.7e-4 (its energy 5.7 times its start after 20,000 steps)
+#: measured stable on every boundary set: at 0.08 the maps of the four
+#: sets, both hypotheses, cfl 0.1-0.9, are at 1 + 6.7e-7 or less; at 0.05
+#: the free (floating) set grows by 2.2e-5 a step at cfl 0.1, at 0.02 by
+#: 1.0e-4, with the filter off by 1.7e-4 (its energy 5.7 times its start
+#: after 20,000 steps).  Below it the control runs on held bodies with
+#: ``D_xy / D_xx <= STRAIN_QUADRATIC_RATIO_MAX`` only, and the free-side
+#: tangential fit not at all (:attr:`Case.tangential_fit`)
 STRAIN_FILTER_MIN = 0.08
 
 
@@ -238,16 +241,18 @@ class Numerics(_Strict):
         "particle at 21 x 41, 41 x 81 and 81 x 161 (5.8-9.1 without), at 1.3-1.6 times the "
         "solver loop's time. 'auto' (default): 0.3 for a model without a source term (linear "
         "elastic) on a 2D lattice where the control is measured stable (h_factor 1, "
-        "filter_strength >= 0.08, D_xy / D_xx <= 0.852, no hourglass control, free_side = "
+        "D_xy / D_xx <= 0.852, or <= 0.786 below filter_strength 0.08, the filter off "
+        "included, where it is what holds the corner mode, no hourglass control, free_side = "
         "'momentum', cfl <= 0.9, a velocity prescribed in x and in y on some side: a floating "
         "body drifts), else 0: with a source term its yield gate leaves the yielding corners' "
         "mode as it is (first row 2.5 times FE at gamma = 2 with or without it) and it moves "
         "the yield in the interior (docs/numerics.md). 0 is off, "
         "0.3 the measured setting and the largest accepted; an explicit value is for 2D "
         "lattices with h_factor 1 only "
-        "(at 0.9 it grows from cfl 0.7), filter_strength >= 0.08 (with the filter off it "
-        "grows) and D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), not with the hourglass "
-        "control or free_side = 'follow' (docs/numerics.md) [-]",
+        "(at 0.9 it grows from cfl 0.7), D_xy / D_xx <= 0.852 (plane strain nu <= 0.46), "
+        "below filter_strength 0.08 on a body held in x and y with D_xy / D_xx <= 0.786 only "
+        "(a floating body grows without the filter), not with the hourglass "
+        "control or free_side = 'follow' (docs/numerics.md, docs/stability.md) [-]",
     )
     free_side: Literal["momentum", "follow"] = Field(
         default="momentum",
@@ -281,8 +286,10 @@ class Numerics(_Strict):
         "sides that prescribe no velocity (free and loaded sides; a symmetry side keeps the "
         "linear one, where the quadratic fit bent a plane wave's uniaxial strain) on a 2D "
         "lattice with the boundary closure, h_factor 1, free_side = 'momentum', no hourglass "
-        "control and D_xy / D_xx <= 0.786 (plane strain nu <= 0.44), where it is measured "
-        "stable, and the linear fit otherwise",
+        "control, D_xy / D_xx <= 0.786 (plane strain nu <= 0.44), the hourglass-strain "
+        "control on and filter_strength >= 0.08, where it is measured stable (without the "
+        "control, as with a source term, it grows on lattices up to 12 x 12; "
+        "docs/stability.md), and the linear fit otherwise",
     )
     backend: Literal["compiled", "reference"] = Field(
         default="compiled",
@@ -585,18 +592,25 @@ class Case(_Strict):
         "quadratic" as given; "auto" resolved to "free", the quadratic fit on
         the sides that prescribe no velocity component, on a 2D lattice that
         has such a side, with the boundary closure, h_factor 1, free_side
-        "momentum", no hourglass control and ``D_xy / D_xx <=``
-        :data:`STRAIN_QUADRATIC_RATIO_MAX` (where the fit is measured stable
-        with and without the hourglass-strain control), and to "linear"
-        otherwise."""
+        "momentum", no hourglass control, ``D_xy / D_xx <=``
+        :data:`STRAIN_QUADRATIC_RATIO_MAX`, the hourglass-strain control on
+        and filter_strength >= :data:`STRAIN_FILTER_MIN` (where the fit is
+        measured stable), and to "linear" otherwise.  Without the control the
+        fit grows on small lattices (symmetry, fixed base, free right and top
+        sides, 9 x 9 to 12 x 12 at the default filter, by up to 7.2e-5 a step
+        at cfl 0.9), and with the filter off on every lattice measured
+        (docs/stability.md, "The free-side fit")."""
         n = self.numerics
         if n.tangential_gradient != "auto":
             return n.tangential_gradient
         held = {b.side for b in self.boundary if b.velocity}
+        controlled = (self._explicit_strain_kappa() if n.hourglass_strain != "auto"
+                      else self._auto_strain_kappa(STRAIN_RATIO_MAX)) > 0
         on = (self.geometry.kind != "bar" and n.boundary_closure
               and bool(set(CASE_SIDES[2]) - held)
               and abs(n.h_factor - 1.0) <= 1e-12 and n.free_side == "momentum"
-              and not n.hourglass and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX)
+              and not n.hourglass and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX
+              and controlled and n.filter_strength >= STRAIN_FILTER_MIN)
         return "free" if on else "linear"
 
     @property
@@ -604,21 +618,33 @@ class Case(_Strict):
         """The hourglass-strain control's kappa this case runs with:
         ``[numerics] hourglass_strain``, "auto" resolved to 0.3 for a model
         without a source term on a 2D lattice where the control is measured
-        stable (h_factor 1, filter_strength >= :data:`STRAIN_FILTER_MIN`,
-        ``D_xy / D_xx <=`` :data:`STRAIN_RATIO_MAX`, no hourglass control,
-        free_side "momentum", a Courant number of at most
-        :data:`STRAIN_CFL_MAX`) and held in both directions (a velocity
+        stable (h_factor 1, ``D_xy / D_xx <=`` :data:`STRAIN_RATIO_MAX`, or
+        :data:`STRAIN_QUADRATIC_RATIO_MAX` with a quadratic tangential fit,
+        no hourglass control, free_side "momentum", a Courant number of at
+        most :data:`STRAIN_CFL_MAX`) and held in both directions (a velocity
         component x and y prescribed on some side: the control's stress at
         the virtual particles by a free side exerts a net force, which a
-        floating body does not react), and to 0 otherwise."""
+        floating body does not react), and to 0 otherwise.  Below
+        filter_strength :data:`STRAIN_FILTER_MIN`, the filter off included,
+        it needs ``D_xy / D_xx <=`` :data:`STRAIN_QUADRATIC_RATIO_MAX`: there
+        the held body's one-step map with the control grows by at most
+        4.8e-6 a step (plane strain nu 0.44), where without it the scheme
+        grows by up to 1.9e-4, and the control is what holds the corner mode
+        (docs/stability.md, "Without the filter")."""
         if self.numerics.hourglass_strain != "auto":
             return float(self.numerics.hourglass_strain)
+        return self._auto_strain_kappa(STRAIN_QUADRATIC_RATIO_MAX if self.tangential_fit != "linear"
+                                       else STRAIN_RATIO_MAX)
+
+    def _auto_strain_kappa(self, ratio_max: float) -> float:
+        """"auto"'s kappa (:attr:`strain_kappa`) with the coupling-ratio
+        limit ``ratio_max`` of the tangential fit it runs with."""
         n = self.numerics
+        if n.filter_strength < STRAIN_FILTER_MIN:
+            ratio_max = min(ratio_max, STRAIN_QUADRATIC_RATIO_MAX)
         on = (self.geometry.kind != "bar" and not self._model.has_source
-              and abs(n.h_factor - 1.0) <= 1e-12 and n.filter_strength >= STRAIN_FILTER_MIN
-              and self._coupling_ratio() <= (STRAIN_QUADRATIC_RATIO_MAX
-                                             if self.tangential_fit != "linear"
-                                             else STRAIN_RATIO_MAX)
+              and abs(n.h_factor - 1.0) <= 1e-12
+              and self._coupling_ratio() <= ratio_max
               and not n.hourglass
               and n.free_side == "momentum"
               and self.wave_speed() * self.steps()[1] / self.spacing() <= STRAIN_CFL_MAX + 1e-9
@@ -669,12 +695,16 @@ class Case(_Strict):
                     f"is unstable beyond 2); lower numerics.hourglass to "
                     f"{OMEGA_DT_MAX ** 2 / (LAMBDA_MAX * (c * dt / d) ** 2):.3g} or the "
                     "Courant number")
-        if self._explicit_strain_kappa() and self.numerics.filter_strength < STRAIN_FILTER_MIN:
+        if (self._explicit_strain_kappa() and self.numerics.filter_strength < STRAIN_FILTER_MIN
+                and not (self._held() and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX)):
             problems.append(
                 f"numerics.hourglass_strain with numerics.filter_strength = "
-                f"{self.numerics.filter_strength:g}: the control is measured stable for "
-                f"filter_strength >= {STRAIN_FILTER_MIN:g} (its one-step map grows by 2.2e-5 a "
-                "step at 0.05 and 1.7e-4 with the filter off, free sides, cfl 0.1)")
+                f"{self.numerics.filter_strength:g}: below filter_strength "
+                f"{STRAIN_FILTER_MIN:g} the control is measured stable on a body held in x and "
+                f"in y with D_xy / D_xx <= {STRAIN_QUADRATIC_RATIO_MAX:g} only (plane strain "
+                "nu <= 0.44); on a floating body its one-step map grows by 2.2e-5 a step at 0.05 "
+                "and 1.7e-4 with the filter off (free sides, cfl 0.1), and at plane strain nu "
+                "0.46 by 3.0e-4 with the filter off (fixed base and top, free sides)")
         if self._explicit_strain_kappa() and abs(self.numerics.h_factor - 1.0) > 1e-12:
             problems.append(
                 f"numerics.hourglass_strain with numerics.h_factor = "
