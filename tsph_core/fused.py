@@ -277,7 +277,7 @@ def half_step(rv_ptr, rv_idx, rv_w, rv_g, D, inv_rho, dt, velocity, stress, uh, 
             uh[j, dim + c] += 0.5 * dt * acc
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl_comp, cl_ptr,
             cl_src, cl_grad, cl_slot, f_now, im_part, im_col, im_slot, im_sign, f_rate, inv_rho,
             dt, velocity, sv, acc, uh):
@@ -291,12 +291,15 @@ def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl
     its rate over the half step (``f_rate``, slots as ``f_end``'s), in
     order.  ``reals`` are the real particles in the cells' supports, where
     ``acc`` is needed (the closure corrects it at its rows, and a
-    constraint sets it, at other particles too, where it is not read).  Two
-    parallel loops; the closure and the constraints are serial (a few
-    hundred entries)."""
+    constraint sets it, at other particles too, where it is not read).
+    Serial: its loops run over the particles next to the traction sides
+    only (320 cells and 648 real particles on ``soil_full``), where two
+    threads took 42 against 52 us a call, and the two parallel loops cost
+    about 2 s of compilation on an empty cache (docs/benchmarks.md,
+    "Compilation"); every run, threaded or not, calls this one copy."""
     dim = acc.shape[1]
     nsd = 3 if dim == 2 else 1  # the stress components of the divergence
-    for r in prange(reals.size):
+    for r in range(reals.size):
         i = reals[r]
         lo, hi = vr_ptr[i], vr_ptr[i + 1]
         ax = ay = 0.0
@@ -339,7 +342,7 @@ def predict(rv_ptr, rv_idx, rv_w, vr_ptr, vr_idx, vr_g, cells, reals, cl_row, cl
     for q in range(im_part.size):
         if im_col[q] < dim:
             acc[im_part[q], im_col[q]] = im_sign[q] * f_rate[im_slot[q]]
-    for m in prange(cells.size):
+    for m in range(cells.size):
         j = cells[m]
         vx = vy = ax = ay = 0.0
         for k in range(rv_ptr[j], rv_ptr[j + 1]):
@@ -1034,8 +1037,9 @@ def first_bad(field, limit):
 #: 9 x 9 (1,408) and 0.90 times at 13 x 13 (3,264).
 SERIAL_BELOW = 3000
 
-#: the elastic phases and the compiled functions that call them
-_CHAIN = ("_interpolate_into", "half_step", "predict", "gradients", "advance", "_roundtrip",
+#: the elastic phases and the compiled functions that call them (the serial
+#: :func:`predict` is not among them: both sets call it)
+_CHAIN = ("_interpolate_into", "half_step", "gradients", "advance", "_roundtrip",
           "finish", "elastic_step", "spurious", "strain_control", "cell_correction")
 _SERIAL: dict = {}
 
@@ -1051,12 +1055,14 @@ def serial_phases() -> _pytypes.SimpleNamespace:
         for name in _CHAIN:
             copy = _renamed(globals()[name].py_func, namespace, f"{name}_serial")
             namespace[name] = _SERIAL[name] = numba.njit(cache=True)(copy)
-    return _pytypes.SimpleNamespace(**_SERIAL)
+    return _pytypes.SimpleNamespace(**_SERIAL, predict=predict)
 
 
 def parallel_phases() -> _pytypes.SimpleNamespace:
-    """The functions of :data:`_CHAIN` as defined above (threaded)."""
-    return _pytypes.SimpleNamespace(**{name: globals()[name] for name in _CHAIN})
+    """The functions of :data:`_CHAIN` as defined above (threaded), and
+    :func:`predict`."""
+    return _pytypes.SimpleNamespace(**{name: globals()[name] for name in _CHAIN},
+                                    predict=predict)
 
 
 class _Slots:
