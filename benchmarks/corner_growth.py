@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import tsph_core as tsph
-from fe_reference import column, fe_boundary, fo, tsph_case
+from fe_reference import column, elastic_fe, tsph_case
 
 ROOT = Path(__file__).parents[1]
 TIMES = (0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
@@ -68,8 +68,7 @@ def track(sim, fe, times) -> list[dict]:
 
 def run(nx: int, fe_elements: int) -> dict:
     t0 = time.perf_counter()
-    fe = fo.run(0.5, 1.0, fe_elements, 2 * fe_elements, boundary=fe_boundary(), t_out=TIMES,
-                density=2000.0, E=8e7, nu=0.3)
+    fe = elastic_fe(fe_elements, TIMES)
     out = {"date": datetime.now().isoformat(timespec="seconds"), "machine": platform.node(),
            "lattice": f"{nx} x {2 * nx - 1}", "fe_elements": fe_elements,
            "fe_wall_s": time.perf_counter() - t0, "times": list(TIMES), "runs": []}

@@ -145,8 +145,7 @@ def main() -> None:
             rep(f"  cfl {c:<4} {fr.band_line(r)}; {r['wall_s']:.2f} s")
 
     t0 = time.perf_counter()
-    fe = fr.fo.run(0.5, 1.0, 40, 80, boundary=fr.fe_boundary(), t_out=fr.TIMES,
-                   density=2000.0, E=8e7, nu=0.3)
+    fe = fr.elastic_fe(40)
     rep(f"\nelastic half sample against FE 40 x 80 ({time.perf_counter() - t0:.0f} s): "
         "u_x over FE at rows 1-5 above the fixed corner; relative RMS errors")
     rep(f"  {'lattice':8} {'cfl':>4} {'t':>4}  {'rows 1-5':29} {'ux all':>7} {'ux far':>7} "

@@ -60,6 +60,15 @@ import fe_oracle as fo  # noqa: E402
 
 T0, V0 = 0.05, 1.0
 TIMES = (0.1, 0.2)
+#: the elastic half sample's material (examples/soil_elastic.toml), SI
+MATERIAL = {"density": 2000.0, "E": 8e7, "nu": 0.3}
+
+
+def elastic_fe(elements, times=TIMES):
+    """The FE oracle of the elastic half sample: ``elements`` x ``2 elements``
+    Q9 elements, the smooth load (:func:`fe_boundary`), outputs at ``times``."""
+    return fo.run(0.5, 1.0, elements, 2 * elements, boundary=fe_boundary(), t_out=times,
+                  **MATERIAL)
 
 
 def smooth_load(t):
@@ -109,10 +118,8 @@ def rms(a, b, mask):
 def elastic(lattices, fe_elements, numerics=None):
     """The elastic half sample at each lattice against one FE run;
     ``numerics`` overrides the case's ``[numerics]`` keys."""
-    mat = {"density": 2000.0, "E": 8e7, "nu": 0.3}
     t0 = time.perf_counter()
-    fe = fo.run(0.5, 1.0, fe_elements, 2 * fe_elements, boundary=fe_boundary(), t_out=TIMES,
-                **mat)
+    fe = elastic_fe(fe_elements)
     fe_wall = time.perf_counter() - t0
     rows = []
     print(f"FE reference: {fe_elements} x {2 * fe_elements} Q9 elements, {fe_wall:.1f} s")

@@ -74,8 +74,7 @@ def main():
     say = Report()
 
     t0 = time.perf_counter()
-    fe = fr.fo.run(0.5, 1.0, 20, 40, boundary=fr.fe_boundary(), t_out=fr.TIMES,
-                   density=2000.0, E=8e7, nu=0.3)
+    fe = fr.elastic_fe(20)
     say(f"elastic half sample 21 x 41 against FE 20 x 40 ({time.perf_counter() - t0:.0f} s): "
         "tsph / FE for u_x, rows 1-5 above the fixed corner; relative RMS error of u_x")
     say(f"{'kappa':>5} {'support':>7} {'t [s]':>5} {'u_x ratio, rows 1-5':>30} "

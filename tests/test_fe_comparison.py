@@ -16,12 +16,10 @@ import tsph_core as tsph
 from tsph_core import energy
 
 import corner_types
-import fe_oracle as fo
 from fe_reference import column as fe_column
-from fe_reference import fe_boundary, rms, tsph_case
+from fe_reference import elastic_fe, rms, tsph_case
 
 T = 0.1
-MAT = {"density": 2000.0, "E": 8e7, "nu": 0.3}
 #: one worker runs this file, so that its module fixtures are computed once
 #: (pyproject.toml's --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("fe_comparison")
@@ -37,7 +35,7 @@ def pair():
     sim = tsph.Simulation(case)
     sim.advance()
     # FE: 20 x 40 Q9 elements, whose 41 x 81 nodes include every particle
-    fe = fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=(T,), **MAT)
+    fe = elastic_fe(20, (T,))
     return sim, fe
 
 
@@ -181,7 +179,7 @@ def test_the_hourglass_strain_control_holds_the_free_column(pair):
 @functools.cache
 def _fe_every_0_02_s(end):
     times = tuple(np.round(np.arange(0.06, end + 1e-9, 0.02), 3))
-    return times, fo.run(0.5, 1.0, 20, 40, boundary=fe_boundary(), t_out=times, **MAT)
+    return times, elastic_fe(20, times)
 
 
 def _first_row_against_fe(end, filter_strength):
@@ -268,7 +266,7 @@ def test_with_the_quadratic_tangential_fit_sigma_yy_converges_at_the_target_rate
     ("auto": the quadratic fit on the free side, the symmetry side linear)
     at cfl 0.75 against FE 80 x 160: sigma_yy 2.13, u_x 1.57 all and 1.80
     far from the corners, v_y 1.48 all."""
-    fe = fo.run(0.5, 1.0, 80, 160, boundary=fe_boundary(), t_out=(T,), **MAT)
+    fe = elastic_fe(80, (T,))
     rates = {}
     for tg in ("linear", "quadratic", "auto"):
         err = {}
