@@ -608,12 +608,20 @@ class Case(_Strict):
         held = {b.side for b in self.boundary if b.velocity}
         controlled = (self._explicit_strain_kappa() if n.hourglass_strain != "auto"
                       else self._auto_strain_kappa(STRAIN_RATIO_MAX)) > 0
-        on = (self.geometry.kind != "bar" and n.boundary_closure
+        on = (self._measured_lattice() and n.boundary_closure
               and bool(set(CASE_SIDES[2]) - held)
-              and abs(n.h_factor - 1.0) <= 1e-12 and n.free_side == "momentum"
-              and not n.hourglass and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX
+              and self._coupling_ratio() <= STRAIN_QUADRATIC_RATIO_MAX
               and controlled and n.filter_strength >= STRAIN_FILTER_MIN)
         return "free" if on else "linear"
+
+    def _measured_lattice(self) -> bool:
+        """A 2D lattice at h_factor 1 with free_side "momentum" and no
+        hourglass control: where the hourglass-strain control and the
+        free-side fit were measured (:attr:`strain_kappa`,
+        :attr:`tangential_fit`)."""
+        n = self.numerics
+        return (self.geometry.kind != "bar" and abs(n.h_factor - 1.0) <= 1e-12
+                and n.free_side == "momentum" and not n.hourglass)
 
     @property
     def strain_kappa(self) -> float:
@@ -644,11 +652,8 @@ class Case(_Strict):
         n = self.numerics
         if n.filter_strength < STRAIN_FILTER_MIN:
             ratio_max = min(ratio_max, STRAIN_QUADRATIC_RATIO_MAX)
-        on = (self.geometry.kind != "bar" and not self._model.has_source
-              and abs(n.h_factor - 1.0) <= 1e-12
+        on = (self._measured_lattice() and not self._model.has_source
               and self._coupling_ratio() <= ratio_max
-              and not n.hourglass
-              and n.free_side == "momentum"
               and self.wave_speed() * self.steps()[1] / self.spacing() <= STRAIN_CFL_MAX + 1e-9
               and self._held())
         return STRAIN_KAPPA_MAX if on else 0.0
