@@ -1,0 +1,146 @@
+"""The free side's stress datum at a held corner, in the boundary closure.
+
+A measured alternative, not the shipped scheme.  At a corner particle where
+a free (or loaded) side meets a side that prescribes a velocity, the free
+side's traction data (sigma . n = 0) both are imposed and close the step-2
+gradient fits around the corner (tsph_core.boundary.build_closures).  Here
+the variant "drop" leaves those data out of the closure (they are still
+imposed); "shear" leaves out only the shear datum, sigma_xy.  Where a
+clamped base meets a free side the field is singular and the base carries
+shear up to the corner, so the free side's zero there is not the value of
+the field the fits represent.
+
+Measured, each against the FE oracle (tests/fe_oracle.py):
+
+* elastic half sample, 21 x 41, u_x at the first particle above the fixed
+  corner / FE 40 x 80, at 0.01-0.6 s, and the largest |ratio - 1| over the
+  first five particles by each corner (issue 9 acceptances 1 and 2);
+* the same at 41 x 81 and 81 x 161 at t = 0.1 s against FE 80 x 160: the
+  relative RMS errors and the rates between the two (acceptance 3);
+* soil_half at gamma = 2, 21 x 41, to 0.1 s against FE 20 x 40: the band
+  summary of benchmarks/fe_reference.py (acceptance 6).
+
+    python benchmarks/corner_datum.py
+
+Writes benchmarks/results/corner_datum.json and .txt.  Time: about 8
+minutes (FE about 3 of them; this 2-core machine).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import platform
+from dataclasses import replace
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+import tsph_core as tsph
+import tsph_core.simulation as simulation
+from tsph_core import boundary
+from fe_reference import (band_line, band_summary, column, elastic_fe, rms, tsph_case,
+                          viscoplastic)
+
+ROOT = Path(__file__).parents[1]
+VARIANTS = ("shipped", "drop", "shear")
+GROWTH_TIMES = (0.01, 0.02, 0.04, 0.1, 0.2, 0.4, 0.6)
+RATE_TIME = 0.1
+
+
+def _without_corner_data(velocity, traction, shear_only):
+    """The traction constraints less the corner particles of a side that
+    prescribes no velocity, where another side prescribes one."""
+    held = {vc.side for vc in velocity}
+    out = []
+    for tc in traction:
+        normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
+        if tc.side in held or (shear_only and tc.component == normal):
+            out.append(tc)
+            continue
+        corner = np.concatenate([vc.indices for vc in velocity if vc.side != tc.side]
+                                or [np.zeros(0, dtype=tc.indices.dtype)])
+        out.append(replace(tc, indices=tc.indices[~np.isin(tc.indices, corner)]))
+    return out
+
+
+@contextlib.contextmanager
+def variant(name):
+    """The scheme with ``name``'s closure (the shipped one for "shipped")."""
+    if name == "shipped":
+        yield
+        return
+    shipped = boundary.build_closures
+
+    def closures(scene, velocity, traction):
+        return shipped(scene, velocity, _without_corner_data(velocity, traction, name == "shear"))
+
+    boundary.build_closures = closures
+    try:
+        yield
+    finally:
+        boundary.build_closures = shipped
+
+
+def growth(fe):
+    """u_x at (0.5, h) / FE and the largest |ratio - 1| over ten particles."""
+    rows = []
+    case = tsph_case("soil_elastic.toml", 21, max(GROWTH_TIMES))
+    sim = tsph.Simulation(case)
+    x, y = sim.real.x.T
+    low, high = column(x, y)
+    ten = np.concatenate([low[:5], high[:5]])
+    for k, t in enumerate(GROWTH_TIMES):
+        sim.step(int(round(t / sim.dt)) - sim.step_count)
+        u = fe.displacement_at(sim.real.x, k)
+        ratio = sim.displacement[ten, 0] / u[ten, 0]
+        rows.append({"t": t, "first": float(ratio[0]), "worst": float(np.abs(ratio - 1).max())})
+    return rows
+
+
+def errors(fe, nx):
+    case = tsph_case("soil_elastic.toml", nx, RATE_TIME)
+    sim = tsph.Simulation(case)
+    sim.step(sim.n_steps)
+    pts = sim.real.x
+    x, y = pts.T
+    r = np.minimum(np.hypot(x - 0.5, y), np.hypot(x - 0.5, y - 1.0))
+    u, v, s = fe.displacement_at(pts, 0), fe.velocity_at(pts, 0), fe.stress_at(pts, 0)
+    every = np.ones(x.size, dtype=bool)
+    return {"ux_all": rms(sim.displacement[:, 0], u[:, 0], every),
+            "ux_far": rms(sim.displacement[:, 0], u[:, 0], r > 0.1),
+            "vy_all": rms(sim.real.velocity[:, 1], v[:, 1], every),
+            "vy_far": rms(sim.real.velocity[:, 1], v[:, 1], r > 0.1),
+            "syy_off": rms(sim.real.stress[:, 1], s[:, 1], r > 0.05)}
+
+
+def main():
+    out = {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
+                    "machine": platform.machine()}, "variants": {}}
+    fe_growth = elastic_fe(40, GROWTH_TIMES)
+    fe_rates = elastic_fe(80, (RATE_TIME,))
+    lines = [f"# {out['meta']['date']}: the free side's stress datum at a held corner"]
+    for name in VARIANTS:
+        with variant(name):
+            g = growth(fe_growth)
+            err = {nx: errors(fe_rates, nx) for nx in (41, 81)}
+            rates = {k: float(np.log2(err[41][k] / err[81][k])) for k in err[41]}
+            vp = band_summary(viscoplastic(2.0, 21, 20))
+        out["variants"][name] = {"growth": g, "errors": err, "rates": rates, "gamma2_21": vp}
+        lines += [f"\n{name}",
+                  "  21 x 41 against FE 40 x 80, u_x at (0.5, h) / FE (worst of ten): "
+                  + "  ".join(f"{r['t']:.2f} s {r['first']:.3f} ({r['worst']:.2f})" for r in g),
+                  f"  against FE 80 x 160 at {RATE_TIME} s, 41 x 81 / 81 x 161 and the rate: "
+                  + "; ".join(f"{k} {err[41][k]:.3g} / {err[81][k]:.3g} ({rates[k]:.2f})"
+                              for k in rates),
+                  "  soil_half, gamma = 2, 21 x 41 against FE 20 x 40 (FE in brackets): "
+                  + band_line(vp)]
+        print("\n".join(lines[-4:]), flush=True)
+    text = "\n".join(lines) + "\n"
+    res = ROOT / "benchmarks" / "results"
+    (res / "corner_datum.txt").write_text(text)
+    (res / "corner_datum.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
+
+
+if __name__ == "__main__":
+    main()
