@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 
 import tsph_core as tsph
-import tsph_core.simulation as simulation
 from tsph_core import boundary
 from fe_reference import (band_line, band_summary, column, elastic_fe, rms, tsph_case,
                           viscoplastic)
