@@ -22,8 +22,8 @@ Measured, each against the FE oracle (tests/fe_oracle.py):
 
     python benchmarks/corner_datum.py
 
-Writes benchmarks/results/corner_datum.json and .txt.  Time: about 8
-minutes (FE about 3 of them; this 2-core machine).
+Writes benchmarks/results/corner_datum.json and .txt.  Time: about 4
+minutes on this 2-core machine (2026-12-25, 13:53-13:57).
 """
 from __future__ import annotations
 
