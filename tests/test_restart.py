@@ -107,33 +107,27 @@ def test_a_restart_written_by_another_model_version_exits_2(tmp_path, capsys):
     assert not (tmp_path / "other.nc").exists()
 
 
-def test_a_restart_stepped_by_another_predictor_exits_2(tmp_path, capsys):
-    """A result stepped with the seed's step-1 predictor is another scheme
-    than this run's closed one (the same case file, "auto"): refused, naming
-    both and the case key."""
-    out = _short_result_with(tmp_path, "predictor", "closed", "seed")
+@pytest.mark.parametrize("example, key, ours, theirs, words", [
+    # a result stepped with the seed's step-1 predictor is another scheme than
+    # this run's closed one (the same case file, "auto")
+    ("soil_half.toml", "predictor", "closed", "seed", "step-1 predictor"),
+    # a result stepped with the linear tangential fit (the default until
+    # 2026-12-25, or an explicit "linear") is another scheme than this elastic
+    # run's quadratic fit on the free side ("auto" resolved to "free")
+    ("soil_elastic.toml", "tangential_gradient", "free", "linear", "tangential fit"),
+], ids=["predictor", "tangential_fit"])
+def test_a_restart_stepped_by_another_scheme_exits_2(tmp_path, capsys, example, key, ours,
+                                                     theirs, words):
+    """A restart from a result stepped with another scheme than this run's is
+    refused, naming both and the case key."""
+    case = HALF.with_name(example)
+    out = _short_result_with(tmp_path, key, ours, theirs, case)
     capsys.readouterr()
-    assert main(["run", str(HALF), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
+    assert main(["run", str(case), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
                  str(out), "--set", "time.end=0.002"]) == 2
     err = capsys.readouterr().err
-    assert ("stepped with the 'seed' step-1 predictor, and this run would use 'closed' "
-            "(numerics.predictor)") in err, err
-    assert not (tmp_path / "other.nc").exists()
-
-
-def test_a_restart_stepped_with_another_tangential_fit_exits_2(tmp_path, capsys):
-    """A result stepped with the linear tangential fit (the default until
-    2026-12-25, or an explicit "linear") is another scheme than this
-    elastic run's quadratic fit on the free side ("auto" resolved to
-    "free"): refused."""
-    elastic = HALF.with_name("soil_elastic.toml")
-    out = _short_result_with(tmp_path, "tangential_gradient", "free", "linear", elastic)
-    capsys.readouterr()
-    assert main(["run", str(elastic), "-o", str(tmp_path / "other.nc"), "--quiet", "--restart",
-                 str(out), "--set", "time.end=0.002"]) == 2
-    err = capsys.readouterr().err
-    assert ("stepped with the 'linear' tangential fit, and this run would use 'free' "
-            "(numerics.tangential_gradient)") in err, err
+    assert (f"stepped with the {theirs!r} {words}, and this run would use {ours!r} "
+            f"(numerics.{key})") in err, err
     assert not (tmp_path / "other.nc").exists()
 
 
