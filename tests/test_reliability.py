@@ -176,13 +176,21 @@ def _bar_case(tmp_path, text=SHORT_BAR, name="bar.toml"):
     ("adir", "output {tmp}/adir: is a directory; name a file"),
     ("/dev/full", "output /dev/full: exists and is not a regular file"),
 ])
-def test_unwritable_output_exits_2_with_the_reason(where, message, tmp_path, capsys):
+def test_unwritable_output_exits_2_with_the_reason(where, message, tmp_path, capsys, monkeypatch):
+    """Refused before the scene is built: no header, no progress bar."""
+    import tsph_core.simulation
+
+    def never(*args, **kwargs):
+        raise AssertionError("the scene was built for an output no run can write")
+
+    monkeypatch.setattr(tsph_core.simulation, "Simulation", never)
     (tmp_path / "adir").mkdir()
     case = _bar_case(tmp_path)
     out = where if where.startswith("/") else str(tmp_path / where)
-    assert main(["run", str(case), "-o", out, "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert message.format(tmp=tmp_path) in err and "Traceback" not in err, err
+    assert main(["run", str(case), "-o", out]) == 2
+    captured = capsys.readouterr()
+    assert message.format(tmp=tmp_path) in captured.err and "Traceback" not in captured.err, captured.err
+    assert captured.out == "" and "step" not in captured.err, captured
     assert not list((tmp_path / "adir").iterdir())
 
 

@@ -127,7 +127,7 @@ def cmd_run(args) -> int:
     from tqdm import tqdm
 
     from .errors import OutputError
-    from .recorder import partial_path
+    from .recorder import check_target, partial_path
     from .simulation import Interrupted, NumericalFailure
 
     case = load(args.case, args.output, args.force, args.set)
@@ -137,6 +137,10 @@ def cmd_run(args) -> int:
     if Path(out).resolve() == Path(args.case).resolve():
         raise InputError(f"{args.case}: the output file {out} is the case file itself; "
                          "name another with -o or output.file")
+    try:  # refused before the scene is built and the progress bar printed
+        check_target(out)
+    except OutputError as exc:
+        return _fail(EXIT_INPUT, f"{args.case}: {exc}")
     sim = _simulation(case, args.case)
     if args.restart:  # refused before the header and the progress bar are printed
         try:

@@ -135,14 +135,11 @@ def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-@contextmanager
-def claim(path):
-    """Lock ``path`` for one run and yield the partial file to write.
-
-    Refuses (:class:`OutputError`) a target that is a directory or not a
-    regular file, a missing or unwritable directory, and (:class:`OutputBusy`)
-    a target another run holds.  The lock is an ``flock`` on
-    ``.NAME.lock`` beside it, released by the system if the run is killed."""
+def check_target(path) -> None:
+    """Refuse (:class:`OutputError`) an output ``path`` that no run could
+    write: a directory, something not a regular file, or a missing or
+    unwritable directory.  :func:`claim` calls it, and ``tsph run`` before it
+    builds the scene, so that such a target is refused at once."""
     p = Path(path)
     where = p.parent if str(p.parent) else Path(".")
     if p.is_dir():
@@ -153,6 +150,18 @@ def claim(path):
         raise OutputError(f"output {p}: directory {where} does not exist")
     if not os.access(where, os.W_OK | os.X_OK):
         raise OutputError(f"output {p}: directory {where} is not writable")
+
+
+@contextmanager
+def claim(path):
+    """Lock ``path`` for one run and yield the partial file to write.
+
+    Refuses (:class:`OutputError`) a target that is a directory or not a
+    regular file, a missing or unwritable directory, and (:class:`OutputBusy`)
+    a target another run holds.  The lock is an ``flock`` on
+    ``.NAME.lock`` beside it, released by the system if the run is killed."""
+    p = Path(path)
+    check_target(p)
     lock = p.with_name(f".{p.name}.lock")
     while True:
         try:
