@@ -5,7 +5,9 @@ a free (or loaded) side meets a side that prescribes a velocity, the free
 side's traction data (sigma . n = 0) both are imposed and close the step-2
 gradient fits around the corner (tsph_core.boundary.build_closures).  Here
 the variant "drop" leaves those data out of the closure (they are still
-imposed); "shear" leaves out only the shear datum, sigma_xy.  Where a
+imposed); "shear" leaves out only the shear datum, sigma_xy, "normal" only
+the normal one; "shear xW" keeps the shear datum at W times a virtual
+particle's fitting weight (W = 1: shipped).  Where a
 clamped base meets a free side the field is singular and the base carries
 shear up to the corner, so the free side's zero there is not the value of
 the field the fits represent.
@@ -20,13 +22,17 @@ Measured, each against the FE oracle (tests/fe_oracle.py):
 * soil_half at gamma = 2, 21 x 41, to 0.1 s against FE 20 x 40: the band
   summary of benchmarks/fe_reference.py (acceptance 6).
 
-    python benchmarks/corner_datum.py
+    python benchmarks/corner_datum.py [--variants NAME ...] [--out NAME]
 
-Writes benchmarks/results/corner_datum.json and .txt.  Time: about 4
-minutes on this 2-core machine (2026-12-25, 13:53-13:57).
+Writes benchmarks/results/NAME.json and .txt (default corner_datum).  Time:
+about 4 minutes for the default three variants on this 2-core machine
+(2026-12-25, 13:53-13:57); the six of results/corner_datum_weight.txt,
+``--variants shipped drop shear normal "shear x0.5" "shear x0.25" --out
+corner_datum_weight``, 4 min 41 s (17:01-17:06).
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import platform
@@ -47,14 +53,17 @@ GROWTH_TIMES = (0.01, 0.02, 0.04, 0.1, 0.2, 0.4, 0.6)
 RATE_TIME = 0.1
 
 
-def _without_corner_data(velocity, traction, shear_only):
+def _without_corner_data(velocity, traction, which="both"):
     """The traction constraints less the corner particles of a side that
-    prescribes no velocity, where another side prescribes one."""
+    prescribes no velocity, where another side prescribes one: both its
+    data there, or only the shear or the normal one (``which``)."""
     held = {vc.side for vc in velocity}
     out = []
     for tc in traction:
         normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
-        if tc.side in held or (shear_only and tc.component == normal):
+        # "shear" keeps the normal datum, "normal" the shear one, "both" neither
+        kept = {"shear": tc.component == normal, "normal": tc.component != normal}.get(which, False)
+        if tc.side in held or kept:
             out.append(tc)
             continue
         corner = np.concatenate([vc.indices for vc in velocity if vc.side != tc.side]
@@ -63,16 +72,40 @@ def _without_corner_data(velocity, traction, shear_only):
     return out
 
 
+def _corner_shear_weights(scene, velocity, traction, weight):
+    """``datum_weight`` of :func:`tsph_core.boundary.build_closures`: ``weight``
+    on the shear datum of a side that prescribes no velocity, at its corner
+    particles where another side prescribes one."""
+    held = {vc.side for vc in velocity}
+    out = {}
+    for tc in traction:
+        normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
+        if tc.side in held or tc.component == normal:
+            continue
+        for vc in velocity:
+            if vc.side != tc.side:
+                for i in np.intersect1d(tc.indices, vc.indices):
+                    out[scene.dim + tc.stress_index, int(i)] = weight
+    return out
+
+
 @contextlib.contextmanager
 def variant(name):
-    """The scheme with ``name``'s closure (the shipped one for "shipped")."""
+    """The scheme with ``name``'s closure (the shipped one for "shipped"):
+    "drop" (both data left out), "shear" or "normal" (that one only), or
+    "shear xW", the corner shear datum at fitting weight W (0 < W; 1 is
+    "shipped")."""
     if name == "shipped":
         yield
         return
     shipped = boundary.build_closures
 
     def closures(scene, velocity, traction):
-        return shipped(scene, velocity, _without_corner_data(velocity, traction, name == "shear"))
+        if name.startswith("shear x"):
+            weight = float(name.removeprefix("shear x"))
+            return shipped(scene, velocity, traction,
+                           _corner_shear_weights(scene, velocity, traction, weight))
+        return shipped(scene, velocity, _without_corner_data(velocity, traction, name))
 
     boundary.build_closures = closures
     try:
@@ -110,16 +143,26 @@ def errors(fe, nx):
             "ux_far": rms(sim.displacement[:, 0], u[:, 0], r > 0.1),
             "vy_all": rms(sim.real.velocity[:, 1], v[:, 1], every),
             "vy_far": rms(sim.real.velocity[:, 1], v[:, 1], r > 0.1),
+            # the free side alone, away from the corners: where leaving out
+            # the corner's shear datum puts its far-field error
+            "vy_side_far": rms(sim.real.velocity[:, 1], v[:, 1], (r > 0.1) & np.isclose(x, 0.5)),
             "syy_off": rms(sim.real.stress[:, 1], s[:, 1], r > 0.05)}
 
 
-def main():
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS),
+                    help='of "shipped", "drop", "shear", "normal" and "shear xW" '
+                         '(default: the first three)')
+    ap.add_argument("--out", default="corner_datum",
+                    help="results name under benchmarks/results (default: corner_datum)")
+    args = ap.parse_args(argv)
     out = {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
                     "machine": platform.machine()}, "variants": {}}
     fe_growth = elastic_fe(40, GROWTH_TIMES)
     fe_rates = elastic_fe(80, (RATE_TIME,))
     lines = [f"# {out['meta']['date']}: the free side's stress datum at a held corner"]
-    for name in VARIANTS:
+    for name in args.variants:
         with variant(name):
             g = growth(fe_growth)
             err = {nx: errors(fe_rates, nx) for nx in (41, 81)}
@@ -137,8 +180,8 @@ def main():
         print("\n".join(lines[-4:]), flush=True)
     text = "\n".join(lines) + "\n"
     res = ROOT / "benchmarks" / "results"
-    (res / "corner_datum.txt").write_text(text)
-    (res / "corner_datum.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
+    (res / f"{args.out}.txt").write_text(text)
+    (res / f"{args.out}.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":

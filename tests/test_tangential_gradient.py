@@ -243,3 +243,24 @@ def test_the_case_file_refuses_it_where_it_does_not_apply():
     bar["numerics"]["tangential_gradient"] = "quadratic"
     with pytest.raises(ValueError, match="tangential_gradient.*2D"):
         tsph.Case.model_validate(bar)
+
+
+def test_a_datum_weight_moves_only_the_fits_that_reach_that_datum():
+    """``build_closures``' ``datum_weight`` (a study's hook,
+    benchmarks/corner_datum.py): weight 1 gives the closures of every run to
+    the last bit; half the weight on sigma_xy at the fixed free corner (0.5, 0)
+    changes the sigma_xy closure alone, and only at rows within the kernel's
+    reach of that corner."""
+    sim = tsph.Simulation(tsph_case("soil_elastic.toml", 9, 0.01))
+    b, dim = sim.boundary, sim.scene.dim
+    x, y = sim.real.x.T
+    corner = int(np.flatnonzero(np.isclose(x, 0.5) & np.isclose(y, 0.0))[0])
+    shear = dim + 2
+    shipped = bd.build_closures(sim.scene, b.velocity, b.traction)
+    assert _changed_rows(shipped, bd.build_closures(sim.scene, b.velocity, b.traction,
+                                                    {(shear, corner): 1.0})) == {}
+    changed = _changed_rows(shipped, bd.build_closures(sim.scene, b.velocity, b.traction,
+                                                       {(shear, corner): 0.5}))
+    assert list(changed) == [shear]
+    reach = np.hypot(x[changed[shear]] - 0.5, y[changed[shear]])
+    assert 0 < reach.max() < 2 * sim.scene.h + 1e-12 and corner in changed[shear]

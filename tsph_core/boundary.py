@@ -192,7 +192,7 @@ def compile_boundary(
     return BoundaryConditions(velocity, traction, sides, closures)
 
 
-def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
+def build_closures(scene: Scene, velocity, traction, datum_weight=None) -> list[Closure]:
     """Boundary closure of the step-2 gradients (docs/numerics.md, "Boundary closure").
 
     At a boundary particle, step 2 fits the virtual-particle data at
@@ -204,6 +204,10 @@ def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
     is that of a virtual particle.  This closes the one-sided stencil with
     exact data; it is what makes the scheme stable for free, fixed and mixed
     boundaries (measured in benchmarks/stability.py).
+
+    ``datum_weight``, for studies only (benchmarks/corner_datum.py): a map
+    from ``(component, particle)`` to a factor on that datum's fitting
+    weight; None (every run) leaves every weight that of a virtual particle.
     """
     dim = scene.dim
     rows = np.unique(np.concatenate(list(scene.sides.values())))
@@ -221,6 +225,8 @@ def build_closures(scene: Scene, velocity, traction) -> list[Closure]:
         volumes = np.concatenate(
             [scene.virtual.volume, np.full(known.size, scene.virtual.volume[0])]
         )
+        for pos, i in enumerate(known if datum_weight else ()):
+            volumes[scene.virtual.n + pos] *= datum_weight.get((comp, int(i)), 1.0)
         op = build_operator(scene.real.x[rows], sources, volumes, scene.h)
         groups: dict[tuple, list[int]] = {}
         for pos, i in enumerate(known):
