@@ -7,7 +7,9 @@ gradient fits around the corner (tsph_core.boundary.build_closures).  Here
 the variant "drop" leaves those data out of the closure (they are still
 imposed); "shear" leaves out only the shear datum, sigma_xy, "normal" only
 the normal one; "shear xW" keeps the shear datum at W times a virtual
-particle's fitting weight (W = 1: shipped).  Where a
+particle's fitting weight (W = 1: shipped); "shear dx" and "shear dy" keep
+it only in the fit of d sigma_xy / dx (the v_y equation) or of
+d sigma_xy / dy (the v_x equation).  Where a
 clamped base meets a free side the field is singular and the base carries
 shear up to the corner, so the free side's zero there is not the value of
 the field the fits represent.
@@ -26,9 +28,9 @@ Measured, each against the FE oracle (tests/fe_oracle.py):
 
 Writes benchmarks/results/NAME.json and .txt (default corner_datum).  Time:
 about 4 minutes for the default three variants on this 2-core machine
-(2026-12-25, 13:53-13:57); the six of results/corner_datum_weight.txt,
-``--variants shipped drop shear normal "shear x0.5" "shear x0.25" --out
-corner_datum_weight``, 4 min 41 s (17:01-17:06).
+(2026-12-25, 13:53-13:57); the eight of results/corner_datum_weight.txt,
+``--variants shipped drop shear normal "shear x0.5" "shear x0.25" "shear dx"
+"shear dy" --out corner_datum_weight``, about 6 minutes.
 """
 from __future__ import annotations
 
@@ -89,12 +91,39 @@ def _corner_shear_weights(scene, velocity, traction, weight):
     return out
 
 
+def _one_derivative(with_datum, without, n_virtual, axis):
+    """The closure ``with_datum`` whose gradient is its own along ``axis`` and
+    ``without``'s (the same closure less a datum) along the other axis, over
+    the union of their neighbours (a neighbour one of them lacks weighs 0)."""
+    a, b = with_datum.operator, without.operator
+    assert np.array_equal(with_datum.rows, without.rows)
+    position = {int(p): k for k, p in enumerate(with_datum.known)}
+    ptr, cols, interp, grad = [0], [], [], []
+    for r in range(with_datum.rows.size):
+        ka, kb = slice(a.indptr[r], a.indptr[r + 1]), slice(b.indptr[r], b.indptr[r + 1])
+        own = {int(c): (g, w) for c, g, w in zip(a.indices[ka], a.grad[ka], a.interp[ka])}
+        # b's columns in a's numbering: the virtual particles, then a's data
+        other = {(int(c) if c < n_virtual else n_virtual + position[int(without.known[c - n_virtual])]): g
+                 for c, g in zip(b.indices[kb], b.grad[kb])}
+        for c in sorted(own.keys() | other.keys()):
+            g = np.array(other.get(c, np.zeros(a.grad.shape[1])), dtype=float)
+            g[axis] = own[c][0][axis] if c in own else 0.0
+            cols.append(c)
+            grad.append(g)
+            interp.append(own[c][1] if c in own else 0.0)
+        ptr.append(len(cols))
+    op = replace(a, indptr=np.array(ptr, dtype=np.int64), indices=np.array(cols, dtype=np.int64),
+                 interp=np.array(interp), grad=np.array(grad), positive=None)
+    return replace(with_datum, operator=op)
+
+
 @contextlib.contextmanager
 def variant(name):
     """The scheme with ``name``'s closure (the shipped one for "shipped"):
-    "drop" (both data left out), "shear" or "normal" (that one only), or
+    "drop" (both data left out), "shear" or "normal" (that one only),
     "shear xW", the corner shear datum at fitting weight W (0 < W; 1 is
-    "shipped")."""
+    "shipped"), or "shear dx" / "shear dy", the shear datum kept only in the
+    fit of d sigma_xy / dx (the v_y equation) / d sigma_xy / dy (v_x)."""
     if name == "shipped":
         yield
         return
@@ -105,6 +134,12 @@ def variant(name):
             weight = float(name.removeprefix("shear x"))
             return shipped(scene, velocity, traction,
                            _corner_shear_weights(scene, velocity, traction, weight))
+        if name in ("shear dx", "shear dy"):
+            kept = shipped(scene, velocity, traction)
+            less = shipped(scene, velocity, _without_corner_data(velocity, traction, "shear"))
+            shear, axis = scene.dim + 2, "xy".index(name[-1])
+            return [_one_derivative(a, b, scene.virtual.n, axis) if a.component == shear else a
+                    for a, b in zip(kept, less)]
         return shipped(scene, velocity, _without_corner_data(velocity, traction, name))
 
     boundary.build_closures = closures
@@ -152,8 +187,8 @@ def errors(fe, nx):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS),
-                    help='of "shipped", "drop", "shear", "normal" and "shear xW" '
-                         '(default: the first three)')
+                    help='of "shipped", "drop", "shear", "normal", "shear xW", "shear dx" '
+                         'and "shear dy" (default: the first three)')
     ap.add_argument("--out", default="corner_datum",
                     help="results name under benchmarks/results (default: corner_datum)")
     args = ap.parse_args(argv)
