@@ -476,9 +476,10 @@ class Recorder:
 
     def sample_probes(self) -> None:
         s = self.sim
-        values = {}
-        for v in self.probe_vars:
-            values[v.name] = self.probe_operator.interpolate(v.value(s)[:, None])[:, 0]
+        # one interpolation of every variable: each column's sum is the one
+        # interpolated alone, in the same order (operators.csr_interpolate)
+        at = self.probe_operator.interpolate(np.column_stack([v.value(s) for v in self.probe_vars]))
+        values = {v.name: at[:, k] for k, v in enumerate(self.probe_vars)}
         self._rows["probes"].append((s.time, values))
 
     def sample_history(self) -> None:
