@@ -478,8 +478,11 @@ class Recorder:
         s = self.sim
         # one interpolation of every variable: each column's sum is the one
         # interpolated alone, in the same order (operators.csr_interpolate)
-        at = self.probe_operator.interpolate(np.column_stack([v.value(s) for v in self.probe_vars]))
-        values = {v.name: at[:, k] for k, v in enumerate(self.probe_vars)}
+        values = {}
+        if self.probe_vars:  # none with probes but no output.fields
+            at = self.probe_operator.interpolate(
+                np.column_stack([v.value(s) for v in self.probe_vars]))
+            values = {v.name: at[:, k] for k, v in enumerate(self.probe_vars)}
         self._rows["probes"].append((s.time, values))
 
     def sample_history(self) -> None:
