@@ -17,12 +17,16 @@ not expand sideways, FE's u_x is zero, and tsph's u_x is its error alone.
 
 It also splits tsph's excess over the first three particles, e_k = u_k -
 u_k(FE), into a smooth part and the odd-even pattern of the zig-zag
-mode, ``a = (e_1 - 2 e_2 + e_3) / 4``, as a fraction of FE's u_x at (0.5, h).
+mode, ``a = (e_1 - 2 e_2 + e_3) / 4``, as a fraction of FE's u_x at (0.5, h);
+and, at nu = 0.3 and t = 0.1 s, gives that split over the first five
+particles with one setting changed at a time (the tangential fit, the
+corner's shear datum of benchmarks/corner_datum.py, the step-1 predictor,
+the filter, the hourglass-strain control's kappa) and on 41 x 81.
 
     python benchmarks/corner_poisson.py
 
-Writes benchmarks/results/corner_poisson.json and .txt.  Time: about a
-minute on this 2-core machine.
+Writes benchmarks/results/corner_poisson.json and .txt.  Time: about two
+minutes on this 2-core machine.
 """
 from __future__ import annotations
 
@@ -35,7 +39,8 @@ from pathlib import Path
 import numpy as np
 
 import tsph_core as tsph
-from fe_reference import MATERIAL, column, fe_boundary, fo, tsph_case
+from corner_datum import variant
+from fe_reference import MATERIAL, column, elastic_fe, fe_boundary, fo, tsph_case
 
 ROOT = Path(__file__).parents[1]
 NUS = (0.0, 0.1, 0.3, 0.45)
@@ -82,6 +87,38 @@ def measure(nu):
     return rows
 
 
+#: one setting changed at a time: (label, [numerics] keys, corner_datum variant, lattice)
+SETTINGS = (("defaults", {}, "shipped", 21),
+            ("tangential_gradient linear", {"tangential_gradient": "linear"}, "shipped", 21),
+            ("corner shear datum left out", {}, "shear", 21),
+            ("predictor seed", {"predictor": "seed"}, "shipped", 21),
+            ("filter_strength 0.05", {"filter_strength": 0.05}, "shipped", 21),
+            ("hourglass_strain 0.2", {"hourglass_strain": 0.2}, "shipped", 21),
+            ("hourglass_strain 0.4", {"hourglass_strain": 0.4}, "shipped", 21),
+            ("defaults, 41 x 81", {}, "shipped", 41))
+
+
+def parts(fe):
+    """The excess over the first five particles at nu = 0.3, t = 0.1 s, by setting."""
+    rows = []
+    for label, numerics, name, nx in SETTINGS:
+        with variant(name):
+            case = tsph_case("soil_elastic.toml", nx, 0.1)
+            for key, value in numerics.items():
+                setattr(case.numerics, key, value)
+            sim = tsph.Simulation(case)
+            sim.advance()
+        x, y = sim.real.x.T
+        low, _ = column(x, y)
+        u, u_fe = sim.displacement[low, 0], fe.displacement_at(sim.real.x[low], 0)[:, 0]
+        e = (u - u_fe) / u_fe[0]
+        odd_even = (e[0] - 2 * e[1] + e[2]) / 4
+        rows.append({"setting": label, "ratio": float(u[0] / u_fe[0]),
+                     "excess": [float(v) for v in e], "odd_even": float(odd_even),
+                     "smooth_first": float(e[0] - odd_even)})
+    return rows
+
+
 def main():
     out = {"meta": {"date": datetime.now().isoformat(timespec="seconds"),
                     "machine": platform.machine()}, "rows": []}
@@ -101,6 +138,14 @@ def main():
                         + " ".join(f"{v:+.3f}" for v in r["excess"]) + f"  {r['odd_even']:+.3f}")
             lines.append(line)
             print(line, flush=True)
+    lines += ["", "nu = 0.3, t = 0.1 s, 21 x 41 unless said, against FE 40 x 80: the excess over "
+              "the first five particles / FE u_x(h), its odd-even part and the smooth rest at (0.5, h)"]
+    out["parts"] = parts(elastic_fe(40, (0.1,)))
+    for r in out["parts"]:
+        lines.append(f"  {r['setting']:28s} tsph/FE {r['ratio']:.3f}  excess "
+                     + " ".join(f"{v:+.3f}" for v in r["excess"])
+                     + f"  odd-even {r['odd_even']:+.3f}  smooth {r['smooth_first']:+.3f}")
+        print(lines[-1], flush=True)
     res = ROOT / "benchmarks" / "results"
     (res / "corner_poisson.txt").write_text("\n".join(lines) + "\n")
     (res / "corner_poisson.json").write_text(json.dumps(out, indent=1) + "\n")
