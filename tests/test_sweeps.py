@@ -285,6 +285,25 @@ def test_an_invalid_sweep_exits_2_before_anything_runs(tmp_path, capsys):
     assert not (tmp_path / "sweep_cases").exists()
 
 
+@pytest.mark.parametrize("combined, message", [
+    ("missing/sweep.nc", "directory {tmp}/missing does not exist"),
+    ("adir", "output {tmp}/adir: is a directory; name a file"),
+])
+def test_an_unwritable_combined_file_exits_2_before_any_case_runs(tmp_path, capsys, combined,
+                                                                  message):
+    """The combined file's directory need not be the cases' (output.directory
+    elsewhere): it is checked before the cluster starts, not after every case
+    has run."""
+    (tmp_path / "adir").mkdir()
+    cases = tmp_path / "cases"
+    path = write(tmp_path, f'base = "bar.toml"\n[grid]\n"material.gamma" = [2.0]\n'
+                           f'[output]\nfile = "{tmp_path / combined}"\ndirectory = "{cases}"\n')
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert message.format(tmp=tmp_path) in err and "Traceback" not in err, err
+    assert not list(cases.glob("*.nc")) and not list((tmp_path / "adir").iterdir())
+
+
 def test_the_case_hash_ignores_the_file_name_and_matches_the_result(tmp_path):
     (tmp_path / "bar.toml").write_text(BAR)
     a = load_case(tmp_path / "bar.toml", overrides=["output.file='a.nc'"])

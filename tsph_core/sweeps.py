@@ -449,6 +449,13 @@ def sweep(path, *, overrides=(), force=False, client=None, scheduler=None, worke
                          "(--scheduler) has the workers it has")
     plan = load_sweep(path, overrides, force)
     plan.directory.mkdir(parents=True, exist_ok=True)
+    from .errors import OutputError
+    from .recorder import check_target
+
+    try:  # the combined file, before any case runs
+        check_target(plan.file)
+    except OutputError as exc:
+        raise SweepError(f"{path}: {exc}") from None
     unique = {p.hash: p for p in plan.points}
     done = {h for h, p in unique.items() if is_complete(p.path, h)}
     todo = [p for h, p in unique.items() if h not in done]
