@@ -155,6 +155,22 @@ def test_history_plot_from_the_command_line(result, tmp_path, capsys):
     assert "no history series 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("mode", [["--var", "stress_yy"], ["--history", "kinetic_energy"],
+                                  ["--panel"]])
+def test_a_plot_to_an_unwritable_place_exits_2_without_a_traceback(result, tmp_path, capsys,
+                                                                    mode):
+    """A missing directory, or a directory, as the PNG: one line and exit 2
+    (it was a FileNotFoundError traceback and exit 1), nothing written."""
+    (tmp_path / "adir").mkdir()
+    for out, message in ((tmp_path / "missing" / "f.png",
+                          f"directory {tmp_path / 'missing'} does not exist"),
+                         (tmp_path / "adir", f"output {tmp_path / 'adir'}: is a directory")):
+        assert main(["plot", str(result), *mode, "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+    assert not (tmp_path / "missing").exists() and not list((tmp_path / "adir").iterdir())
+
+
 def test_every_option_has_help_and_the_help_has_no_markup(capsys):
     import argparse
 

@@ -488,47 +488,49 @@ def cmd_schema(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plot import PlotError, plot_field, plot_history, plot_probe
+    from . import plot
 
     path = Path(args.result)
     if not path.exists():
         raise InputError(f"{path}: no such file")
     if args.bands:
-        from .plot import plot_sweep_bands
-
         png = args.output or f"{path.with_suffix('')}_bands.png"
-        try:
-            plot_sweep_bands(path, png, x=args.x, hue=args.hue)
-        except PlotError as exc:
-            raise InputError(str(exc)) from None
-        print(f"wrote {png}")
-        return 0
+        return _plot_to(png, lambda: plot.plot_sweep_bands(path, png, x=args.x, hue=args.hue))
     if args.panel:
-        from .plot import plot_panel
-
         png = args.output or f"{path.with_suffix('')}_panel.png"
-        try:
-            plot_panel(path, png, time=args.time, deformed=args.deformed or 1.0,
-                       mirror=args.mirror)
-        except PlotError as exc:
-            raise InputError(str(exc)) from None
-        print(f"wrote {png}")
-        return 0
+        return _plot_to(png, lambda: plot.plot_panel(path, png, time=args.time,
+                                                     deformed=args.deformed or 1.0,
+                                                     mirror=args.mirror))
     if not (args.var or args.history):
         raise InputError("plot: give --var NAME (a field, or with --probe a probe variable) "
                          "or --history NAME[,NAME...]")
     what = args.var or args.history.replace(",", "_")
     png = args.output or f"{path.with_suffix('')}_{what}.png"
+    if args.history:
+        names = [n.strip() for n in args.history.split(",") if n.strip()]
+        return _plot_to(png, lambda: plot.plot_history(path, names, png))
+    if args.probe:
+        return _plot_to(png, lambda: plot.plot_probe(path, args.var, args.probe, png))
+    return _plot_to(png, lambda: plot.plot_field(path, args.var, png, time=args.time,
+                                                 deformed=args.deformed, mirror=args.mirror))
+
+
+def _plot_to(png, draw) -> int:
+    """Run ``draw`` (a function of :mod:`tsph_core.plot` writing ``png``):
+    refused before it reads anything where no file can be written at
+    ``png`` (:func:`tsph_core.recorder.check_target`), and an error writing it
+    is one line, exit 2, as a run's output."""
+    from .errors import OutputError
+    from .plot import PlotError
+    from .recorder import check_target
+
+    check_target(png)
     try:
-        if args.history:
-            plot_history(path, [n.strip() for n in args.history.split(",") if n.strip()], png)
-        elif args.probe:
-            plot_probe(path, args.var, args.probe, png)
-        else:
-            plot_field(path, args.var, png, time=args.time, deformed=args.deformed,
-                       mirror=args.mirror)
+        draw()
     except PlotError as exc:
         raise InputError(str(exc)) from None
+    except OSError as exc:
+        raise OutputError(f"output {png}: {exc.strerror or exc}") from None
     print(f"wrote {png}")
     return 0
 
