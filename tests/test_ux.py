@@ -171,6 +171,15 @@ def test_a_plot_to_an_unwritable_place_exits_2_without_a_traceback(result, tmp_p
     assert not (tmp_path / "missing").exists() and not list((tmp_path / "adir").iterdir())
 
 
+@pytest.mark.parametrize("argv", [["bands"], ["plot", "--var", "stress_yy"]])
+def test_a_file_that_is_not_a_result_is_named_as_such(tmp_path, capsys, argv):
+    junk = tmp_path / "junk.nc"
+    junk.write_text("not netCDF")
+    assert main([argv[0], str(junk), *argv[1:]]) == 2
+    err = capsys.readouterr().err
+    assert f"{junk}: not a tsph result file" in err and "Traceback" not in err, err
+
+
 def test_every_option_has_help_and_the_help_has_no_markup(capsys):
     import argparse
 

@@ -429,7 +429,9 @@ def cmd_bands(args) -> int:
         raise InputError(f"{path}: no such file")
     try:
         bands = bands_of_result(path, var=args.var, time=args.time, threshold=args.threshold)
-    except (KeyError, ValueError, OSError) as exc:
+    except OSError as exc:  # as tsph plot says it
+        raise InputError(f"{path}: not a tsph result file ({exc})") from None
+    except (KeyError, ValueError) as exc:
         raise InputError(str(exc).strip("'\"")) from None
     if args.json:
         print(json.dumps([asdict(b) for b in bands], indent=1))
