@@ -180,6 +180,11 @@ def test_a_file_that_is_not_a_result_is_named_as_such(tmp_path, capsys, argv):
     assert f"{junk}: not a tsph result file" in err and "Traceback" not in err, err
 
 
+def test_bands_of_a_missing_field_names_it_whole(result, capsys):
+    assert main(["bands", str(result), "--var", "nope"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"{result}: no field 'nope'")
+
+
 def test_every_option_has_help_and_the_help_has_no_markup(capsys):
     import argparse
 

@@ -431,8 +431,8 @@ def cmd_bands(args) -> int:
         bands = bands_of_result(path, var=args.var, time=args.time, threshold=args.threshold)
     except OSError as exc:  # as tsph plot says it
         raise InputError(f"{path}: not a tsph result file ({exc})") from None
-    except (KeyError, ValueError) as exc:
-        raise InputError(str(exc).strip("'\"")) from None
+    except (KeyError, ValueError) as exc:  # the message itself, not KeyError's repr of it
+        raise InputError(str(exc.args[0] if exc.args else exc)) from None
     if args.json:
         print(json.dumps([asdict(b) for b in bands], indent=1))
     else:
