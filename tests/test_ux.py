@@ -185,6 +185,21 @@ def test_bands_of_a_missing_field_names_it_whole(result, capsys):
     assert capsys.readouterr().err.strip().endswith(f"{result}: no field 'nope'")
 
 
+def test_what_a_1d_result_cannot_draw_is_refused_with_the_reason(tmp_path, capsys):
+    """--panel (ebar_vp on a 2D body) and --mirror (across x = 0 in 2D) on a
+    1D bar: exit 2, one line each, and no PNG (--mirror was ignored)."""
+    out = tmp_path / "bar.nc"
+    case = tsph.load_case(ROOT / "examples" / "bar_pulse.toml", overrides=["time.end=1e-4"])
+    tsph.Simulation(case).run(out).close()
+    for argv, message in ((["--panel"], f"--panel: {out}: no field 'ebar_vp'"),
+                          (["--var", "velocity_x", "--mirror"],
+                           f"{out}: --mirror needs a 2D result")):
+        assert main(["plot", str(out), *argv, "-o", str(tmp_path / "f.png")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+    assert not (tmp_path / "f.png").exists()
+
+
 def test_every_option_has_help_and_the_help_has_no_markup(capsys):
     import argparse
 

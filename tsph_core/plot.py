@@ -131,6 +131,8 @@ def plot_field(path, var, png, time=None, deformed=None, mirror=False, ax=None, 
     scale, prefix = si_scale(c_all, ds[var].attrs.get("units", ""))
     own = ax is None
     if "y" not in snap.coords:
+        if mirror:
+            raise PlotError(f"{path}: --mirror needs a 2D result (it reflects across x = 0)")
         x = snap["x"].values + (deformed * snap["displacement_x"].values if deformed else 0.0)
         if own:
             fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -190,8 +192,8 @@ def plot_panel(path, png, time=None, deformed=1.0, mirror=False):
 
     try:
         bands = bands_of_result(path, time=time)
-    except (KeyError, ValueError) as exc:
-        raise PlotError(f"{path}: --panel: {str(exc).strip(chr(39))}") from None
+    except (KeyError, ValueError) as exc:  # the message itself, not KeyError's repr of it
+        raise PlotError(f"--panel: {exc.args[0] if exc.args else exc}") from None
     return plot_field(path, "ebar_vp", png, time=time, deformed=deformed, mirror=mirror,
                       bands=bands)
 
