@@ -55,22 +55,35 @@ GROWTH_TIMES = (0.01, 0.02, 0.04, 0.1, 0.2, 0.4, 0.6)
 RATE_TIME = 0.1
 
 
+def _corner_data(velocity, traction):
+    """``(constraint, corner, shear)`` for each traction constraint of a side
+    that prescribes no velocity: its particles where another side prescribes
+    one, and whether it is the shear datum (``corner`` is None on a side that
+    prescribes a velocity)."""
+    held = {vc.side for vc in velocity}
+    for tc in traction:
+        normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
+        if tc.side in held:
+            yield tc, None, tc.component != normal
+            continue
+        others = [vc.indices for vc in velocity if vc.side != tc.side]
+        corner = np.intersect1d(tc.indices, np.concatenate(others)) if others else \
+            np.zeros(0, dtype=tc.indices.dtype)
+        yield tc, corner, tc.component != normal
+
+
 def _without_corner_data(velocity, traction, which="both"):
     """The traction constraints less the corner particles of a side that
     prescribes no velocity, where another side prescribes one: both its
     data there, or only the shear or the normal one (``which``)."""
-    held = {vc.side for vc in velocity}
     out = []
-    for tc in traction:
-        normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
+    for tc, corner, shear in _corner_data(velocity, traction):
         # "shear" keeps the normal datum, "normal" the shear one, "both" neither
-        kept = {"shear": tc.component == normal, "normal": tc.component != normal}.get(which, False)
-        if tc.side in held or kept:
+        kept = {"shear": not shear, "normal": shear}.get(which, False)
+        if corner is None or kept:
             out.append(tc)
-            continue
-        corner = np.concatenate([vc.indices for vc in velocity if vc.side != tc.side]
-                                or [np.zeros(0, dtype=tc.indices.dtype)])
-        out.append(replace(tc, indices=tc.indices[~np.isin(tc.indices, corner)]))
+        else:
+            out.append(replace(tc, indices=tc.indices[~np.isin(tc.indices, corner)]))
     return out
 
 
@@ -78,17 +91,17 @@ def _corner_shear_weights(scene, velocity, traction, weight):
     """``datum_weight`` of :func:`tsph_core.boundary.build_closures`: ``weight``
     on the shear datum of a side that prescribes no velocity, at its corner
     particles where another side prescribes one."""
-    held = {vc.side for vc in velocity}
-    out = {}
-    for tc in traction:
-        normal = int(np.flatnonzero(boundary.NORMALS[tc.side][:2])[0])
-        if tc.side in held or tc.component == normal:
-            continue
-        for vc in velocity:
-            if vc.side != tc.side:
-                for i in np.intersect1d(tc.indices, vc.indices):
-                    out[scene.dim + tc.stress_index, int(i)] = weight
-    return out
+    return {(scene.dim + tc.stress_index, int(i)): weight
+            for tc, corner, shear in _corner_data(velocity, traction)
+            if corner is not None and shear for i in corner}
+
+
+def _shear_components(scene, velocity, traction):
+    """The closure components of those shear data (sigma_xy's, whatever the
+    hypothesis's component order)."""
+    return {scene.dim + tc.stress_index
+            for tc, corner, shear in _corner_data(velocity, traction)
+            if corner is not None and shear and corner.size}
 
 
 def _one_derivative(with_datum, without, n_virtual, axis):
@@ -137,8 +150,8 @@ def variant(name):
         if name in ("shear dx", "shear dy"):
             kept = shipped(scene, velocity, traction)
             less = shipped(scene, velocity, _without_corner_data(velocity, traction, "shear"))
-            shear, axis = scene.dim + 2, "xy".index(name[-1])
-            return [_one_derivative(a, b, scene.virtual.n, axis) if a.component == shear else a
+            shear, axis = _shear_components(scene, velocity, traction), "xy".index(name[-1])
+            return [_one_derivative(a, b, scene.virtual.n, axis) if a.component in shear else a
                     for a, b in zip(kept, less)]
         return shipped(scene, velocity, _without_corner_data(velocity, traction, name))
 
