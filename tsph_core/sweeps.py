@@ -452,7 +452,9 @@ def sweep(path, *, overrides=(), force=False, client=None, scheduler=None, worke
     from .errors import OutputError
     from .recorder import check_target
 
-    try:  # the combined file, before any case runs
+    # the combined file, before any case runs; after the mkdir, which makes
+    # the default layout's folder (NAME_cases beside the combined file)
+    try:
         check_target(plan.file)
     except OutputError as exc:
         raise SweepError(f"{path}: {exc}") from None
